@@ -32,7 +32,7 @@ _CORNER_BUMPS = (
 def corners(X: np.ndarray) -> np.ndarray:
     """A robot-like landscape in cm/s: optima near two motor-speed corners, little elsewhere.
 
-    Maximum about 12 at (0.05, 1, 0.05). A gentle bowl (0.5 cm/s at the centre up to 2 at the
+    Maximum 13.82 at (0.0453, 1, 0.0453), a second optimum of 10 at (0, 0, 1). A gentle bowl (0.5 cm/s at the centre up to 2 at the
     corners) stands for the motion any strong vibration gives.
     """
     X = np.atleast_2d(X)
@@ -52,9 +52,7 @@ class TestFunction:
 
 FUNCTIONS: dict[str, TestFunction] = {
     "hartmann3": TestFunction("hartmann3", hartmann3, (0.114614, 0.555649, 0.852547), 3.86278),
-    "corners": TestFunction(
-        "corners", corners, (0.05, 1.0, 0.05), float(corners(np.array([0.05, 1.0, 0.05]))[0])
-    ),
+    "corners": TestFunction("corners", corners, (0.04525971, 1.0, 0.04525971), 13.8185294),
 }
 
 

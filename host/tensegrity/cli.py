@@ -1,0 +1,225 @@
+"""The `tensegrity` command: parses, prints, draws progress; the work is done elsewhere."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import secrets
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from . import TensegrityError, __version__
+from .journal import TrialRecord
+from .learn import ALGORITHMS, PROFILES
+from .learn.acquisition import MAXIMISERS
+from .trial import DEFAULT_ROBOT
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        # one line that says what was wrong and what is allowed; exit code 2 like argparse
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _int_at_least(low: int, what: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what} must be an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{what} must be >= {low}, got {value}")
+        return value
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="tensegrity", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"tensegrity {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    learn = sub.add_parser("learn", help="learn a gait by trial and error")
+    learn.add_argument(
+        "--robot",
+        default=None,
+        help=f"what runs the trials (default {DEFAULT_ROBOT}; also function:hartmann3)",
+    )
+    learn.add_argument(
+        "--algorithm",
+        choices=ALGORITHMS,
+        default=None,
+        help="bo-prior (default), bo (constant mean, 10 random starts) or random",
+    )
+    learn.add_argument(
+        "--trials",
+        type=_int_at_least(1, "--trials"),
+        default=None,
+        help="trials to learn from (default 30)",
+    )
+    learn.add_argument(
+        "--seed",
+        type=_int_at_least(0, "--seed"),
+        default=None,
+        help="seed of every random choice (default: a new one, recorded)",
+    )
+    learn.add_argument(
+        "--profile",
+        choices=list(PROFILES),
+        default=None,
+        help="learning settings (default paper; see docs/learning.md)",
+    )
+    learn.add_argument(
+        "--maximiser",
+        choices=list(MAXIMISERS),
+        default=None,
+        help="UCB maximiser (default: the profile's)",
+    )
+    learn.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="run directory to create (default runs/DATE-ALGORITHM-seedN)",
+    )
+    learn.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="continue the run in DIR (its settings; --trials may extend it)",
+    )
+    learn.add_argument("--no-plot", action="store_true", help="skip the learning-curve PNG")
+    learn.add_argument("--quiet", action="store_true", help="print only the summary")
+    return parser
+
+
+class _Progress:
+    """A progress line with the best speed so far; one line per trial when not on a terminal."""
+
+    def __init__(self, total: int, stream=sys.stderr, quiet: bool = False) -> None:
+        self.total = total
+        self.stream = stream
+        self.quiet = quiet
+        self.tty = stream.isatty()
+        self.best: float | None = None
+
+    def __call__(self, record: TrialRecord) -> None:
+        if record.value is not None:
+            self.best = record.value if self.best is None else max(self.best, record.value)
+        if self.quiet:
+            return
+        done = record.trial + (record.value is not None)
+        width = 24
+        filled = int(width * done / self.total)
+        bar = "#" * filled + "." * (width - filled)
+        x = " ".join(f"{v:.3f}" for v in record.x)
+        speed = "-" if record.speed_cm_s is None else f"{record.speed_cm_s:6.2f}"
+        best = "-" if self.best is None else f"{self.best:.2f}"
+        line = (
+            f"trial {done:3d}/{self.total} [{bar}] x=({x}) {speed} cm/s "
+            f"{record.status:7s} best {best} cm/s"
+        )
+        if self.tty:
+            self.stream.write("\r" + line)
+            if done >= self.total:
+                self.stream.write("\n")
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.tty and not self.quiet:
+            self.stream.write("\n")
+
+
+def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from .report import learning_curve_png
+    from .run import LearningRun, RunSettings
+
+    if args.resume is not None:
+        clashing = [
+            f"--{name}"
+            for name in ("robot", "algorithm", "seed", "profile", "maximiser", "out")
+            if getattr(args, name) is not None
+        ]
+        if clashing:
+            parser.error(
+                f"--resume takes its settings from DIR/run.json; {', '.join(clashing)} "
+                "cannot be given with it (only --trials, to extend the run)"
+            )
+        run = LearningRun.resume(args.resume, trials=args.trials)
+        for warning in run.journal.warnings:
+            print(f"tensegrity: warning: {warning}", file=sys.stderr)
+        print(
+            f"resuming {run.path}: {run.n_trials_done} of {run.settings.trials} trials done",
+            file=sys.stderr,
+        )
+    else:
+        seed = args.seed if args.seed is not None else secrets.randbelow(2**31)
+        settings = RunSettings(
+            robot=args.robot or DEFAULT_ROBOT,
+            algorithm=args.algorithm or "bo-prior",
+            profile=args.profile or "paper",
+            maximiser=args.maximiser,
+            trials=args.trials or 30,
+            seed=seed,
+        )
+        out = args.out
+        if out is None:
+            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+            out = Path("runs") / f"{stamp}-{settings.algorithm}-seed{seed}"
+        run = LearningRun.start(out, settings)
+        print(
+            f"run {run.path}: {settings.algorithm}, profile {settings.profile}, "
+            f"robot {settings.robot}, seed {seed}, {settings.trials} trials",
+            file=sys.stderr,
+        )
+
+    progress = _Progress(run.settings.trials, quiet=args.quiet)
+    try:
+        run.run(on_record=progress)
+    except KeyboardInterrupt:
+        progress.close()
+        print(
+            f"\ninterrupted; every finished trial is saved. Resume with:\n"
+            f"  tensegrity learn --resume {run.path}",
+            file=sys.stderr,
+        )
+        return 130
+    progress.close()
+
+    best = run.best()
+    n_attempts = len(run.journal.records)
+    print(f"run directory: {run.path}")
+    print(f"trials: {run.n_trials_done} ({n_attempts} attempts)")
+    if best is not None:
+        x, speed = best
+        print(f"best gait: {x[0]:.4f} {x[1]:.4f} {x[2]:.4f}")
+        print(f"best speed: {speed:.2f} cm/s")
+    if not args.no_plot:
+        png = learning_curve_png(
+            run.journal.records,
+            run.path / "learning_curve.png",
+            title=f"{run.settings.algorithm} ({run.settings.profile}) on {run.settings.robot}",
+        )
+        print(f"learning curve: {png}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "learn":
+            return _cmd_learn(args, parser)
+    except (TensegrityError, ValueError) as e:
+        print(f"tensegrity: error: {e}", file=sys.stderr)
+        return 1
+    parser.error(f"unknown command {args.command!r}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

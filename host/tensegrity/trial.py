@@ -1,0 +1,133 @@
+"""One trial: run a gait for 3 s, watch the yaw, measure the distance covered.
+
+The paper's performance is the distance from start to end divided by 3 s, in cm/s; if the yaw
+exceeds 1 rad the trial stops and the distance up to that point counts. The authors' code samples
+the yaw at 10 Hz and stops after more than 3 consecutive "strikes" over the limit, a strike count
+that decays by one on each sample under the limit (`StrikeRule`); `PlainYawRule` stops at the first
+sample over the limit, as the paper's text reads.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from . import TensegrityError
+from .learn.functions import get_function
+
+TRIAL_S = 3.0
+YAW_LIMIT_RAD = 1.0
+YAW_RATE_HZ = 10.0
+
+
+class TrialError(TensegrityError):
+    """A trial could not be measured (robot fault, tracking lost): it is not data."""
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    speed_cm_s: float
+    distance_cm: float
+    duration_s: float
+    stopped_on_yaw: bool
+
+    def __post_init__(self) -> None:
+        for key in ("speed_cm_s", "distance_cm", "duration_s"):
+            value = getattr(self, key)
+            if not math.isfinite(value) or value < 0:
+                raise TrialError(f"{key} must be finite and >= 0, got {value!r}")
+
+
+class StrikeRule:
+    """The authors' yaw rule: stop after more than `max_strikes` net samples over the limit."""
+
+    def __init__(self, limit_rad: float = YAW_LIMIT_RAD, max_strikes: int = 3) -> None:
+        if not limit_rad > 0:
+            raise ValueError(f"limit_rad must be > 0, got {limit_rad!r}")
+        if max_strikes < 0:
+            raise ValueError(f"max_strikes must be >= 0, got {max_strikes!r}")
+        self.limit_rad = limit_rad
+        self.max_strikes = max_strikes
+        self.strikes = 0
+
+    def reset(self) -> None:
+        self.strikes = 0
+
+    def update(self, yaw_rad: float) -> bool:
+        """Feed one yaw sample (relative to the start); True: stop the trial now."""
+        if abs(yaw_rad) > self.limit_rad:
+            self.strikes += 1
+        else:
+            self.strikes = max(self.strikes - 1, 0)
+        return self.strikes > self.max_strikes
+
+
+class PlainYawRule:
+    """Stop at the first yaw sample over the limit."""
+
+    def __init__(self, limit_rad: float = YAW_LIMIT_RAD) -> None:
+        if not limit_rad > 0:
+            raise ValueError(f"limit_rad must be > 0, got {limit_rad!r}")
+        self.limit_rad = limit_rad
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, yaw_rad: float) -> bool:
+        return abs(yaw_rad) > self.limit_rad
+
+
+def result_from_positions(
+    start_cm: np.ndarray,
+    end_cm: np.ndarray,
+    stopped_on_yaw: bool,
+    elapsed_s: float,
+    trial_s: float = TRIAL_S,
+) -> TrialResult:
+    """The paper's measure: straight-line distance start to end over the full trial time."""
+    distance = float(
+        np.linalg.norm(np.asarray(end_cm, float)[:2] - np.asarray(start_cm, float)[:2])
+    )
+    return TrialResult(distance / trial_s, distance, elapsed_s, stopped_on_yaw)
+
+
+class TrialSource(Protocol):
+    """Something that runs a gait and says how it went: a robot with its tracker, a function."""
+
+    name: str
+
+    def run(self, x: np.ndarray, attempt: int) -> TrialResult: ...
+
+    def close(self) -> None: ...
+
+
+class FunctionTrials:
+    """A built-in test function standing in for the robot: its value is the speed in cm/s."""
+
+    def __init__(self, function: str) -> None:
+        self.function = get_function(function)
+        self.name = f"function:{function}"
+
+    def run(self, x: np.ndarray, attempt: int) -> TrialResult:
+        speed = float(self.function.fn(np.asarray(x, dtype=float))[0])
+        # Hartmann-3 is positive; clip anyway: a speed is never negative
+        speed = max(speed, 0.0)
+        return TrialResult(speed, speed * TRIAL_S, TRIAL_S, False)
+
+    def close(self) -> None:
+        pass
+
+
+ROBOT_KINDS = ("function",)
+DEFAULT_ROBOT = "function:corners"
+
+
+def open_trials(spec: str, seed: int) -> TrialSource:
+    """A trial source from a robot spec such as `function:hartmann3`."""
+    kind, _, arg = spec.partition(":")
+    if kind == "function":
+        return FunctionTrials(arg or "corners")
+    raise ValueError(f"unknown robot {spec!r}; allowed: function:corners, function:hartmann3")
