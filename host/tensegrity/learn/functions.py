@@ -32,8 +32,9 @@ _CORNER_BUMPS = (
 def corners(X: np.ndarray) -> np.ndarray:
     """A robot-like landscape in cm/s: optima near two motor-speed corners, little elsewhere.
 
-    Maximum 13.82 at (0.0453, 1, 0.0453), a second optimum of 10 at (0, 0, 1). A gentle bowl (0.5 cm/s at the centre up to 2 at the
-    corners) stands for the motion any strong vibration gives.
+    Maximum 13.82 at (0.0453, 1, 0.0453), a second optimum of 10 at (0, 0, 1). A gentle
+    bowl (0.5 cm/s at the centre up to 2 at the corners) stands for the motion any strong
+    vibration gives.
     """
     X = np.atleast_2d(X)
     value = 0.5 + 1.5 * (np.abs(2 * X - 1) ** 2).mean(-1)

@@ -1,0 +1,1 @@
+"""The wire protocol between the laptop and the strut board: its one schema and test vectors."""

@@ -1,0 +1,181 @@
+"""Property tests of the host codec (protocol/SPEC.md)."""
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from tensegrity.link.codec import (
+    SPECS_BY_NAME,
+    DecodeError,
+    EncodeError,
+    StreamDecoder,
+    decode_frame,
+    encode,
+    encode_raw,
+)
+from tensegrity_protocol import schema
+
+from .strategies import messages
+
+FAST = settings(max_examples=150, suppress_health_check=[HealthCheck.too_slow], deadline=None)
+
+
+@FAST
+@given(messages())
+def test_round_trip_every_message(case):
+    name, seq, raw = case
+    frame = encode_raw(name, seq, raw)
+    assert frame.endswith(b"\x00") and frame.count(0) == 1
+    assert len(frame) <= schema.MAX_FRAME
+    msg = decode_frame(frame)
+    assert (msg.name, msg.seq, msg.flags) == (name, seq, 0)
+    assert msg.raw_dict() == raw
+
+
+@FAST
+@given(messages())
+def test_physical_values_round_trip(case):
+    name, seq, raw = case
+    spec = SPECS_BY_NAME[name]
+    physical = decode_frame(encode_raw(name, seq, raw)).fields()
+    again = decode_frame(encode(name, seq, **physical))
+    assert again.raw_dict() == raw
+    for fname, scale in zip(spec.names, spec.scales, strict=True):
+        assert physical[fname] == pytest.approx(raw[fname] * scale)
+
+
+@FAST
+@given(messages(), st.data())
+def test_every_single_bit_flip_is_rejected(case, data):
+    frame = encode_raw(*case)
+    for bit in range((len(frame) - 1) * 8):
+        corrupted = bytearray(frame)
+        corrupted[bit // 8] ^= 1 << (bit % 8)
+        dec = StreamDecoder()
+        assert dec.feed(bytes(corrupted)) == [], f"bit {bit} flipped was accepted"
+
+
+@FAST
+@given(messages())
+def test_every_truncation_is_rejected(case):
+    frame = encode_raw(*case)
+    for cut in range(len(frame) - 1):
+        assert StreamDecoder().feed(frame[:cut] + b"\x00") == []
+
+
+@FAST
+@given(messages(), st.integers(0, 300), st.integers(0, 255))
+def test_any_inserted_byte_is_rejected(case, where, byte):
+    frame = encode_raw(*case)
+    i = where % len(frame)
+    got = StreamDecoder().feed(frame[:i] + bytes([byte]) + frame[i:])
+    if byte == 0 and i in (0, len(frame) - 1):
+        # a 0x00 before the frame or next to its delimiter is only an idle delimiter
+        assert got == [decode_frame(frame)]
+    else:
+        assert got == []
+
+
+@FAST
+@given(st.binary(max_size=600), st.lists(messages(), min_size=2, max_size=6))
+def test_resynchronises_within_one_frame_after_garbage(garbage, cases):
+    frames = [encode_raw(*c) for c in cases]
+    got = StreamDecoder().feed(garbage + b"".join(frames))
+    expected = [decode_frame(f) for f in frames]
+    # the first frame may be lost to the garbage glued to it; all the others arrive, in order
+    assert got == expected or got == expected[1:]
+
+
+@FAST
+@given(st.lists(messages(), min_size=1, max_size=8), st.data())
+def test_any_split_into_chunks_gives_the_same_messages(cases, data):
+    stream = b"".join(encode_raw(*c) for c in cases)
+    cuts = sorted(data.draw(st.lists(st.integers(0, len(stream)), max_size=20)))
+    chunks = [stream[a:b] for a, b in zip([0, *cuts], [*cuts, len(stream)], strict=True)]
+    whole = StreamDecoder().feed(stream)
+    dec = StreamDecoder()
+    assert dec.feed_all(chunks) == whole
+    assert len(whole) == len(cases)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.binary(max_size=400), max_size=12))
+def test_arbitrary_bytes_never_raise_and_memory_stays_bounded(chunks):
+    dec = StreamDecoder()
+    for c in chunks:
+        dec.feed(c)
+        assert dec.buffered <= schema.MAX_FRAME - 1
+
+
+def test_a_long_run_without_delimiter_is_dropped_and_counted():
+    dec = StreamDecoder()
+    for _ in range(100):
+        dec.feed(b"\x07" * 100)
+        assert dec.buffered < schema.MAX_FRAME
+    assert dec.counters["oversize"] >= 1
+    assert dec.feed(b"\x00" + encode("stop", 1)) == [decode_frame(encode("stop", 1))]
+
+
+@pytest.mark.parametrize(
+    "name,fields,text",
+    [
+        ("set_speeds", dict(m1=1.01, m2=0, m3=0, ttl_ms=0), "set_speeds.m1 must be in [-1, 1]"),
+        ("set_speeds", dict(m1=0, m2=float("nan"), m3=0, ttl_ms=0), "m2 must be finite"),
+        ("set_speeds", dict(m1=0, m2=0, m3=0, ttl_ms=60001), "ttl_ms must be in [0, 60000] ms"),
+        ("set_speeds", dict(m1=0, m2=0, m3=0), "ttl_ms is missing"),
+        ("set_speeds", dict(m1=0, m2=0, m3=0, ttl_ms=0, m4=1), "unknown field(s) m4"),
+        (
+            "set_config",
+            dict(
+                telemetry_hz=501,
+                kick_ms=0,
+                kick_threshold=0,
+                accel_range=0,
+                gyro_range=0,
+                link_timeout_ms=250,
+            ),
+            "telemetry_hz must be in [0, 500]",
+        ),
+        (
+            "set_config",
+            dict(
+                telemetry_hz=50,
+                kick_ms=0,
+                kick_threshold=0,
+                accel_range=0,
+                gyro_range=0,
+                link_timeout_ms=10,
+            ),
+            "link_timeout_ms must be in [50,",
+        ),
+        (
+            "info",
+            dict(
+                protocol=1,
+                fw_major=0,
+                fw_minor=0,
+                fw_patch=0,
+                n_motors=3,
+                board_id=1,
+                board="x" * 33,
+            ),
+            "at most 32",
+        ),
+        ("log", dict(level=1, text="é"), None),
+        ("fly", {}, "unknown message 'fly'"),
+    ],
+)
+def test_out_of_range_fields_are_refused_at_encode(name, fields, text):
+    if text is None:
+        decode_frame(encode(name, 1, **fields))  # UTF-8 is allowed in a log
+        return
+    with pytest.raises(EncodeError) as e:
+        encode(name, 1, **fields)
+    assert text in str(e.value)
+
+
+def test_seq_out_of_range_and_bad_frame_errors_name_the_reason():
+    with pytest.raises(EncodeError, match="seq"):
+        encode("stop", 256)
+    with pytest.raises(DecodeError) as e:
+        decode_frame(b"\x05\x01\x02\x00")
+    assert e.value.reason == "framing"

@@ -1,0 +1,71 @@
+"""The golden vectors, under CPython (host codec) and MicroPython (firmware codec)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from tensegrity.link.codec import StreamDecoder
+
+ROOT = Path(__file__).resolve().parents[2]
+VECTORS = json.loads((ROOT / "protocol" / "vectors" / "vectors.json").read_text())["vectors"]
+IDS = [v["name"] for v in VECTORS]
+
+
+def test_vectors_file_is_not_stale():
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "tools" / "make_vectors.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+
+
+def test_vectors_cover_every_message_and_every_error():
+    from tensegrity_protocol import schema
+
+    names = {m["name"] for v in VECTORS for m in v["messages"]}
+    assert names == {m[1] for m in schema.MESSAGES}
+    errors = {e for v in VECTORS for e in v["errors"]}
+    assert errors == {
+        "framing",
+        "short",
+        "crc",
+        "length",
+        "version",
+        "flags",
+        "unknown",
+        "range",
+        "oversize",
+    }
+
+
+@pytest.mark.parametrize("vector", VECTORS, ids=IDS)
+def test_host_codec(vector):
+    dec = StreamDecoder()
+    msgs = dec.feed(bytes.fromhex(vector["hex"]))
+    assert [
+        {"name": m.name, "seq": m.seq, "flags": m.flags, "raw": m.raw_dict()} for m in msgs
+    ] == vector["messages"]
+    assert {k: v for k, v in dec.counters.items() if v and k != "frames"} == vector["errors"]
+    assert dec.counters["frames"] == len(vector["messages"])
+
+
+@pytest.mark.parametrize("vector", VECTORS, ids=IDS)
+def test_firmware_codec_under_micropython(vector, mp_codec):
+    mp_codec.reset()
+    got = mp_codec.feed(bytes.fromhex(vector["hex"]))
+    assert got["msgs"] == vector["messages"]
+    errors = {k: v for k, v in got["counters"].items() if v and k != "frames"}
+    assert errors == vector["errors"]
+
+
+@pytest.mark.parametrize(
+    "vector",
+    [v for v in VECTORS if v["group"] == "valid"],
+    ids=[v["name"] for v in VECTORS if v["group"] == "valid"],
+)
+def test_firmware_encodes_the_valid_vectors_byte_for_byte(vector, mp_codec):
+    (m,) = vector["messages"]
+    assert mp_codec.encode(m["name"], m["seq"], m["raw"]) == {"hex": vector["hex"]}
