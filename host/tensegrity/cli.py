@@ -91,8 +91,46 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue the run in DIR (its settings; --trials may extend it)",
     )
     learn.add_argument("--no-plot", action="store_true", help="skip the learning-curve PNG")
+    learn.add_argument(
+        "--render-best",
+        action="store_true",
+        help="on a simulated robot, write best_gait.gif of the best gait",
+    )
     learn.add_argument("--quiet", action="store_true", help="print only the summary")
+    sim = sub.add_parser("sim", help="the simulated robot: render a gait, calibrate the model")
+    simsub = sim.add_subparsers(dest="sim_command", required=True, parser_class=_Parser)
+    render = simsub.add_parser("render", help="write a GIF of a gait (offscreen)")
+    render.add_argument(
+        "--gait",
+        nargs=3,
+        type=_unit_float,
+        required=True,
+        metavar=("V1", "V2", "V3"),
+        help="motor speeds in [0, 1]",
+    )
+    render.add_argument("--out", type=Path, required=True, help="the GIF to write")
+    render.add_argument("--variant", choices=["intact", "damaged", "rigid"], default="intact")
+    render.add_argument("--seconds", type=float, default=3.0)
+    calib = simsub.add_parser("calibrate", help="fit the model's parameters to the paper (CMA-ES)")
+    calib.add_argument("--evaluations", type=_int_at_least(1, "--evaluations"), default=48)
+    calib.add_argument("--seeds", type=_int_at_least(1, "--seeds"), default=2)
+    calib.add_argument(
+        "--out",
+        type=Path,
+        default=Path("calibration.jsonl"),
+        help="every candidate's figures, one JSON line each",
+    )
     return parser
+
+
+def _unit_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a speed must be a number, got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a speed must be in [0, 1], got {value}")
+    return value
 
 
 class _Progress:
@@ -205,6 +243,46 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
             title=f"{run.settings.algorithm} ({run.settings.profile}) on {run.settings.robot}",
         )
         print(f"learning curve: {png}")
+    if args.render_best and best is not None and run.settings.robot.startswith("sim"):
+        from .sim.render import render_gait
+
+        variant = run.settings.robot.partition(":")[2] or "intact"
+        gif = render_gait(best[0], run.path / "best_gait.gif", variant=variant)
+        print(f"best gait, rendered: {gif}")
+    return 0
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    if args.sim_command == "render":
+        from .sim.render import render_gait
+
+        path = render_gait(args.gait, args.out, variant=args.variant, seconds=args.seconds)
+        print(f"wrote {path}")
+        return 0
+    import json
+
+    from .sim.calibrate import TARGETS, calibrate
+
+    with open(args.out, "a", encoding="utf-8") as f:
+
+        def log(score) -> None:
+            f.write(
+                json.dumps({"loss": score.loss, "figures": score.figures, "params": score.params})
+                + "\n"
+            )
+            f.flush()
+            print(
+                f"loss {score.loss:7.3f}  "
+                + "  ".join(f"{k} {v:.3g}" for k, v in score.figures.items()),
+                file=sys.stderr,
+            )
+
+        best = calibrate(args.evaluations, args.seeds, on_score=log)
+    print("best parameters: " + ", ".join(f"{k}={v:.4g}" for k, v in best.params.items()))
+    print(
+        "figures (target): "
+        + ", ".join(f"{k} {v:.3g} ({TARGETS[k]:.3g})" for k, v in best.figures.items())
+    )
     return 0
 
 
@@ -215,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "learn":
             return _cmd_learn(args, parser)
+        if args.command == "sim":
+            return _cmd_sim(args)
     except (TensegrityError, ValueError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 1

@@ -121,13 +121,25 @@ class FunctionTrials:
         pass
 
 
-ROBOT_KINDS = ("function",)
-DEFAULT_ROBOT = "function:corners"
+DEFAULT_ROBOT = "sim:intact"
+ROBOTS = ("sim:intact", "sim:damaged", "sim:rigid", "function:corners", "function:hartmann3")
 
 
 def open_trials(spec: str, seed: int) -> TrialSource:
-    """A trial source from a robot spec such as `function:hartmann3`."""
+    """A trial source from a robot spec: sim[:intact|damaged|rigid], function:NAME."""
     kind, _, arg = spec.partition(":")
     if kind == "function":
         return FunctionTrials(arg or "corners")
-    raise ValueError(f"unknown robot {spec!r}; allowed: function:corners, function:hartmann3")
+    if kind == "sim":
+        from .sim.model import VARIANTS
+
+        variant = arg or "intact"
+        if variant not in VARIANTS:
+            raise ValueError(
+                f"unknown simulated robot {spec!r}; allowed: "
+                + ", ".join(f"sim:{v}" for v in VARIANTS)
+            )
+        from .sim.robot import SimTrials
+
+        return SimTrials(variant, seed)
+    raise ValueError(f"unknown robot {spec!r}; allowed: {', '.join(ROBOTS)}")

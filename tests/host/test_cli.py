@@ -37,7 +37,17 @@ def trials(path):
 
 
 def test_learn_writes_run_json_trials_and_curve(tmp_path):
-    p = cli("learn", "--trials", "8", "--seed", "2", "--out", str(tmp_path / "r"))
+    p = cli(
+        "learn",
+        "--robot",
+        "function:corners",
+        "--trials",
+        "8",
+        "--seed",
+        "2",
+        "--out",
+        str(tmp_path / "r"),
+    )
     run = json.loads((tmp_path / "r" / "run.json").read_text())
     assert run["settings"] == {
         "robot": "function:corners",
@@ -84,7 +94,18 @@ def test_bad_options_exit_2_with_one_line(args, message, capsys):
 
 
 def test_resume_refuses_other_settings(tmp_path, capsys):
-    cli("learn", "--trials", "2", "--seed", "1", "--out", str(tmp_path / "r"), "--no-plot")
+    cli(
+        "learn",
+        "--robot",
+        "function:corners",
+        "--trials",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        str(tmp_path / "r"),
+        "--no-plot",
+    )
     with pytest.raises(SystemExit) as e:
         main(["learn", "--resume", str(tmp_path / "r"), "--algorithm", "random"])
     assert e.value.code == 2 and "--algorithm cannot be given" in capsys.readouterr().err
@@ -150,7 +171,18 @@ def test_resume_after_sigkill_gives_the_uninterrupted_trials(tmp_path, algorithm
 
 def test_resume_after_a_torn_last_line(tmp_path):
     out = tmp_path / "r"
-    cli("learn", "--trials", "6", "--seed", "4", "--out", str(out), "--no-plot")
+    cli(
+        "learn",
+        "--robot",
+        "function:corners",
+        "--trials",
+        "6",
+        "--seed",
+        "4",
+        "--out",
+        str(out),
+        "--no-plot",
+    )
     whole = trials(out)
     path = out / "trials.jsonl"
     lines = path.read_bytes().split(b"\n")
@@ -162,8 +194,68 @@ def test_resume_after_a_torn_last_line(tmp_path):
 
 def test_resume_can_extend_a_finished_run(tmp_path):
     out = tmp_path / "r"
-    cli("learn", "--trials", "4", "--seed", "4", "--out", str(out), "--no-plot")
+    cli(
+        "learn",
+        "--robot",
+        "function:corners",
+        "--trials",
+        "4",
+        "--seed",
+        "4",
+        "--out",
+        str(out),
+        "--no-plot",
+    )
     cli("learn", "--resume", str(out), "--trials", "6", "--no-plot")
     longer = tmp_path / "long"
-    cli("learn", "--trials", "6", "--seed", "4", "--out", str(longer), "--no-plot")
+    cli(
+        "learn",
+        "--robot",
+        "function:corners",
+        "--trials",
+        "6",
+        "--seed",
+        "4",
+        "--out",
+        str(longer),
+        "--no-plot",
+    )
     assert trials(out) == trials(longer)
+
+
+def test_default_robot_is_the_simulated_intact_robot(tmp_path):
+    p = cli(
+        "learn",
+        "--trials",
+        "2",
+        "--seed",
+        "1",
+        "--out",
+        str(tmp_path / "r"),
+        "--no-plot",
+        "--render-best",
+    )
+    run = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert run["settings"]["robot"] == "sim:intact"
+    assert len(trials(tmp_path / "r")) == 2
+    assert (tmp_path / "r" / "best_gait.gif").read_bytes()[:6] == b"GIF89a"
+    assert "best gait, rendered" in p.stdout
+
+
+def test_sim_render_writes_a_gif_and_refuses_bad_gaits(tmp_path, capsys):
+    cli(
+        "sim",
+        "render",
+        "--gait",
+        "0.05",
+        "1",
+        "0.05",
+        "--seconds",
+        "0.3",
+        "--out",
+        str(tmp_path / "g.gif"),
+    )
+    assert (tmp_path / "g.gif").read_bytes()[:6] == b"GIF89a"
+    with pytest.raises(SystemExit) as e:
+        main(["sim", "render", "--gait", "0.5", "1.2", "0", "--out", str(tmp_path / "x.gif")])
+    assert e.value.code == 2 and "a speed must be in [0, 1], got 1.2" in capsys.readouterr().err

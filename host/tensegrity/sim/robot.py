@@ -1,0 +1,194 @@
+"""The simulated robot: MuJoCo stepping, the 3-s trial, IMU readings and strut-end markers."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..trial import TRIAL_S, YAW_RATE_HZ, PlainYawRule, StrikeRule, TrialResult
+from .model import SimParams, build_mjcf
+
+SETTLE_S = 1.5
+RESETTLE_S = 0.3
+
+
+def planar_yaw(p0: np.ndarray, p: np.ndarray) -> float:
+    """The rotation about z that best maps points p0 onto p (both centred), in rad (2-D Kabsch)."""
+    a = p0[:, :2] - p0[:, :2].mean(0)
+    b = p[:, :2] - p[:, :2].mean(0)
+    s = float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum())
+    c = float((a * b).sum())
+    return math.atan2(s, c)
+
+
+def _check_speeds(x: np.ndarray) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any((arr < 0) | (arr > 1)):
+        raise ValueError(f"speeds must be 3 values in [0, 1], got {np.asarray(x).tolist()}")
+    return arr
+
+
+def _quat_mul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    w0, x0, y0, z0 = q
+    w1, x1, y1, z1 = r
+    return np.array(
+        [
+            w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1,
+            w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1,
+            w0 * y1 - x0 * z1 + y0 * w1 + z0 * x1,
+            w0 * z1 + x0 * y1 - y0 * x1 + z0 * w1,
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class SimTrialResult:
+    result: TrialResult
+    yaw_rad: np.ndarray  # yaw at each 10-Hz sample
+    marker_z_amplitude_cm: float  # median over strut ends of (max - min) height during the trial
+
+
+class SimRobot:
+    """One variant of the robot in MuJoCo. Trials are seeded by (seed, attempt)."""
+
+    def __init__(
+        self,
+        variant: str = "intact",
+        params: SimParams | None = None,
+        seed: int = 0,
+        yaw_rule: str = "strikes",
+        noise: bool = True,
+        yaw_limit_rad: float = 1.0,
+    ) -> None:
+        import mujoco
+
+        self._mj = mujoco
+        self.variant = variant
+        self.params = params or SimParams()
+        self.seed = int(seed)
+        self.noise = noise
+        if yaw_rule not in ("strikes", "plain"):
+            raise ValueError(f"yaw_rule must be 'strikes' or 'plain', got {yaw_rule!r}")
+        self.yaw_rule = yaw_rule
+        self.yaw_limit_rad = yaw_limit_rad
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.params, variant))
+        self.data = mujoco.MjData(self.model)
+        self._sites = np.array(
+            [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f"end{i}") for i in range(12)]
+        )
+        self._omega = self.model.actuator_ctrlrange[:, 1].copy()
+        self._friction0 = self.model.geom_friction.copy()
+        self._free_joints = [
+            j
+            for j in range(self.model.njnt)
+            if self.model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+        ]
+        self._steps_per_sample = max(1, round(1.0 / YAW_RATE_HZ / self.params.timestep))
+        mujoco.mj_resetData(self.model, self.data)
+        self._step(SETTLE_S)
+        self._settled_qpos = self.data.qpos.copy()
+
+    # stepping
+    def _step(self, seconds: float) -> None:
+        n = max(1, round(seconds / self.params.timestep))
+        self._mj.mj_step(self.model, self.data, nstep=n)
+
+    def markers(self) -> np.ndarray:
+        """World positions of the 12 strut ends, (12, 3) in m."""
+        return self.data.site_xpos[self._sites].copy()
+
+    def imu(self) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerometer (m/s^2, specific force) and gyroscope (rad/s) at the board's site."""
+        s = self.data.sensordata
+        return s[0:3].copy(), s[3:6].copy()
+
+    def set_speeds(self, x: np.ndarray) -> None:
+        """Motor commands on the paper's scale: 0 full backward, 0.5 stopped, 1 full forward."""
+        x = _check_speeds(x)
+        self.data.ctrl[:] = (2.0 * x - 1.0) * self._omega
+
+    def stop(self) -> None:
+        self.data.ctrl[:] = 0.0
+
+    def _place(self, rng: np.random.Generator) -> None:
+        """Back to the settled shape, turned to a random heading, moved and jiggled a little."""
+        d, m = self.data, self.model
+        self._mj.mj_resetData(m, d)
+        d.qpos[:] = self._settled_qpos
+        heading = rng.uniform(-math.pi, math.pi) if self.noise else 0.0
+        shift = rng.normal(0.0, 0.005, 2) if self.noise else np.zeros(2)
+        c, s = math.cos(heading), math.sin(heading)
+        rot = np.array([[c, -s], [s, c]])
+        qrot = np.array([math.cos(heading / 2), 0.0, 0.0, math.sin(heading / 2)])
+        centre = np.mean(
+            [d.qpos[m.jnt_qposadr[j] : m.jnt_qposadr[j] + 2] for j in self._free_joints], axis=0
+        )
+        for j in self._free_joints:
+            a = m.jnt_qposadr[j]
+            d.qpos[a : a + 2] = rot @ (d.qpos[a : a + 2] - centre) + centre + shift
+            d.qpos[a + 3 : a + 7] = _quat_mul(qrot, d.qpos[a + 3 : a + 7])
+        # rotor phases
+        for j in range(m.njnt):
+            if m.jnt_type[j] == self._mj.mjtJoint.mjJNT_HINGE:
+                d.qpos[m.jnt_qposadr[j]] = rng.uniform(0, 2 * math.pi) if self.noise else 0.0
+        if self.noise:
+            # small parameter noise: floor friction and each motor's full speed
+            m.geom_friction[:] = self._friction0 * rng.uniform(0.95, 1.05)
+            self._omega_trial = self._omega * rng.uniform(0.97, 1.03, 3)
+        else:
+            m.geom_friction[:] = self._friction0
+            self._omega_trial = self._omega
+        self._step(RESETTLE_S)
+
+    def trial(self, x: np.ndarray, attempt: int, duration_s: float = TRIAL_S) -> SimTrialResult:
+        """The paper's trial: run x for 3 s, stop early on yaw, distance start to end / 3 s."""
+        x = _check_speeds(x)
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(attempt,)))
+        self._place(rng)
+        rule = (
+            StrikeRule(self.yaw_limit_rad)
+            if self.yaw_rule == "strikes"
+            else PlainYawRule(self.yaw_limit_rad)
+        )
+        start = self.markers()
+        start_xy = start[:, :2].mean(0)
+        zmin, zmax = start[:, 2].copy(), start[:, 2].copy()
+        self.data.ctrl[:] = (2.0 * x - 1.0) * self._omega_trial
+        n_samples = round(duration_s * YAW_RATE_HZ)
+        yaws = []
+        stopped = False
+        elapsed = 0.0
+        for _ in range(n_samples):
+            self._mj.mj_step(self.model, self.data, nstep=self._steps_per_sample)
+            elapsed += self._steps_per_sample * self.params.timestep
+            now = self.markers()
+            np.minimum(zmin, now[:, 2], out=zmin)
+            np.maximum(zmax, now[:, 2], out=zmax)
+            yaw = planar_yaw(start, now)
+            yaws.append(yaw)
+            if rule.update(yaw):
+                stopped = True
+                break
+        self.stop()
+        end_xy = self.markers()[:, :2].mean(0)
+        distance_cm = float(np.linalg.norm(end_xy - start_xy)) * 100.0
+        result = TrialResult(distance_cm / duration_s, distance_cm, elapsed, stopped)
+        return SimTrialResult(result, np.array(yaws), float(np.median(zmax - zmin)) * 100.0)
+
+
+class SimTrials:
+    """The simulator as a trial source for the learning loop."""
+
+    def __init__(
+        self, variant: str, seed: int, params: SimParams | None = None, yaw_rule: str = "strikes"
+    ) -> None:
+        self.robot = SimRobot(variant, params, seed, yaw_rule)
+        self.name = f"sim:{variant}"
+
+    def run(self, x: np.ndarray, attempt: int) -> TrialResult:
+        return self.robot.trial(x, attempt).result
+
+    def close(self) -> None:
+        self.robot.stop()

@@ -1,0 +1,129 @@
+"""The MuJoCo robot: geometry, determinism, settling, variants, the yaw stop, the learning loop."""
+
+import math
+
+import numpy as np
+import pytest
+from tensegrity.run import LearningRun, RunSettings
+from tensegrity.sim.model import SimParams, build_mjcf, nodes, springs
+from tensegrity.sim.robot import SimRobot, planar_yaw
+
+
+@pytest.fixture(scope="module")
+def intact():
+    return SimRobot("intact", seed=3)
+
+
+def test_tr6_geometry():
+    p = nodes(0.094)
+    lengths = np.linalg.norm(p[0::2] - p[1::2], axis=1)
+    np.testing.assert_allclose(lengths, 0.094)
+    s = springs(0.094)
+    assert len(s) == 24
+    degree = np.bincount(np.array(s).ravel(), minlength=12)
+    assert np.all(degree == 4)
+    d = [np.linalg.norm(p[i] - p[j]) for i, j in s]
+    np.testing.assert_allclose(d, math.sqrt(6) / 4 * 0.094)
+
+
+def test_variants_are_built_as_described():
+    import mujoco
+
+    m = {
+        v: mujoco.MjModel.from_xml_string(build_mjcf(SimParams(), v))
+        for v in ("intact", "damaged", "rigid")
+    }
+    assert m["intact"].ntendon == 24 and m["damaged"].ntendon == 23 and m["rigid"].ntendon == 0
+    assert m["intact"].nu == m["rigid"].nu == 3
+    for model in m.values():
+        assert model.body_subtreemass[0] == pytest.approx(
+            6 * 0.0115 + 3 * (0.006 + 0.001), rel=1e-6
+        )
+    with pytest.raises(ValueError, match="unknown variant"):
+        build_mjcf(SimParams(), "broken")
+    with pytest.raises(ValueError, match="damaged_spring"):
+        SimParams(damaged_spring=24)
+    with pytest.raises(ValueError, match="friction"):
+        SimParams(friction=-1)
+
+
+def test_same_seed_and_attempt_same_trial_bit_for_bit(intact):
+    x = np.array([0.05, 1.0, 0.05])
+    a = intact.trial(x, 7)
+    b = SimRobot("intact", seed=3).trial(x, 7)
+    assert a.result == b.result and np.array_equal(a.yaw_rad, b.yaw_rad)
+    c = intact.trial(x, 8)
+    assert c.result != a.result
+
+
+def test_settled_shape_is_still_with_motors_off(intact):
+    intact._place(np.random.default_rng(0))
+    start = intact.markers()
+    intact.stop()
+    intact._step(2.0)
+    drift_m_s = np.linalg.norm(intact.markers().mean(0) - start.mean(0)) / 2.0
+    assert drift_m_s < 0.001
+
+
+def test_stopped_motors_do_not_move_the_robot(intact):
+    r = intact.trial(np.array([0.5, 0.5, 0.5]), 0).result
+    assert r.speed_cm_s < 0.1 and not r.stopped_on_yaw and r.duration_s == pytest.approx(3.0)
+
+
+def test_damaged_and_rigid_differ_from_intact(intact):
+    damaged = SimRobot("damaged", seed=3)
+    rigid = SimRobot("rigid", seed=3)
+
+    def shape(robot):
+        p = robot.markers()
+        return np.sort(np.linalg.norm(p[:, None] - p[None], axis=-1).ravel())
+
+    assert not np.allclose(shape(damaged), shape(intact), atol=1e-3)
+    # the rigid replica keeps the ideal shape exactly; the soft one sags under its weight
+    ideal = nodes(0.094)
+    ideal_shape = np.sort(np.linalg.norm(ideal[:, None] - ideal[None], axis=-1).ravel())
+    np.testing.assert_allclose(shape(rigid), ideal_shape, atol=1e-6)
+    assert np.abs(shape(intact) - ideal_shape).max() > 1e-3
+    x = np.array([0.0, 1.0, 0.0])
+    amp = [r.trial(x, 1).marker_z_amplitude_cm for r in (intact, rigid)]
+    assert amp[0] > amp[1]
+
+
+def test_yaw_stop_fires():
+    robot = SimRobot("intact", seed=1, yaw_limit_rad=0.005)
+    r = robot.trial(np.array([0.0, 1.0, 0.0]), 0)
+    assert r.result.stopped_on_yaw and r.result.duration_s < 3.0
+    assert np.sum(np.abs(r.yaw_rad) > 0.005) >= 4  # more than 3 strikes
+
+
+def test_planar_yaw_recovers_a_rotation():
+    p0 = np.random.default_rng(0).normal(size=(12, 3))
+    a = 0.7
+    R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    assert planar_yaw(p0, p0 @ R.T + [1.0, 2.0, 0.5]) == pytest.approx(a)
+
+
+def test_bad_speeds_are_refused_and_nothing_is_actuated(intact):
+    intact.stop()
+    for bad in ([0.5, 0.5], [0.5, 1.5, 0.5], [float("nan"), 0.5, 0.5]):
+        with pytest.raises(ValueError, match="speeds must be 3 values"):
+            intact.set_speeds(np.array(bad))
+        assert np.all(intact.data.ctrl == 0)
+
+
+def test_imu_reads_gravity_at_rest(intact):
+    intact._place(np.random.default_rng(0))
+    intact.stop()
+    intact._step(1.0)
+    acc, gyro = intact.imu()
+    assert np.linalg.norm(acc) == pytest.approx(9.81, rel=0.05)
+    assert np.linalg.norm(gyro) < 0.05
+
+
+def test_learning_loop_runs_on_the_simulator(tmp_path):
+    run = LearningRun.start(tmp_path / "r", RunSettings(robot="sim:intact", trials=3, seed=2))
+    run.run()
+    records = run.journal.records
+    assert len(records) == 3 and all(r.status == "kept" for r in records)
+    assert all(0 < r.duration_s <= 3.0 + 1e-9 for r in records)
+    assert run.best()[1] == max(r.speed_cm_s for r in records)
