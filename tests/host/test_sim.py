@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from tensegrity.run import LearningRun, RunSettings
 from tensegrity.sim.model import SimParams, build_mjcf, nodes, springs
-from tensegrity.sim.robot import SimRobot, planar_yaw
+from tensegrity.sim.robot import SimRobot, planar_yaw, record
 
 
 @pytest.fixture(scope="module")
@@ -127,3 +127,15 @@ def test_learning_loop_runs_on_the_simulator(tmp_path):
     assert len(records) == 3 and all(r.status == "kept" for r in records)
     assert all(0 < r.duration_s <= 3.0 + 1e-9 for r in records)
     assert run.best()[1] == max(r.speed_cm_s for r in records)
+
+
+def test_record_samples_imu_and_markers_at_the_firmware_rate(intact):
+    rec = record(intact, np.array([0.0, 1.0, 0.0]), seconds=0.5, rate_hz=200)
+    assert rec["t"].shape == (100,) and rec["accel"].shape == (100, 3)
+    assert rec["markers"].shape == (100, 12, 3)
+    np.testing.assert_allclose(np.diff(rec["t"]), 0.005)
+    # the motors shake the board: its accelerometer reads more than gravity's steady 1 g
+    assert np.std(rec["accel"], axis=0).max() > 0.5
+    assert np.all(intact.data.ctrl == 0)
+    with pytest.raises(ValueError, match="above the simulation rate"):
+        record(intact, np.array([0.5, 0.5, 0.5]), 0.1, rate_hz=1e5)

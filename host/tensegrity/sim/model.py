@@ -42,7 +42,7 @@ class SimParams:
     #: contact softness: MuJoCo solref time constant (s) and damping ratio
     contact_timeconst: float = 0.02
     contact_dampratio: float = 1.0
-    timestep: float = 0.0002
+    timestep: float = 0.0005
     #: which spring the damaged variant lacks (0-23)
     damaged_spring: int = 0
 

@@ -178,6 +178,35 @@ class SimRobot:
         return SimTrialResult(result, np.array(yaws), float(np.median(zmax - zmin)) * 100.0)
 
 
+def record(robot: SimRobot, x: np.ndarray, seconds: float, rate_hz: float = 200.0,
+           attempt: int = 0) -> dict[str, np.ndarray]:
+    """Run gait x and sample the IMU and the strut-end markers at rate_hz (the firmware's rate).
+
+    Returns t (s), accel (m/s^2, specific force in the board's frame), gyro (rad/s, board frame),
+    markers (m, world frame, (n, 12, 3)).
+    """
+    if not rate_hz > 0 or not seconds > 0:
+        raise ValueError(f"seconds and rate_hz must be > 0, got {seconds!r}, {rate_hz!r}")
+    steps = round(1.0 / rate_hz / robot.params.timestep)
+    if steps < 1:
+        raise ValueError(f"rate_hz {rate_hz} is above the simulation rate "
+                         f"{1.0 / robot.params.timestep:.0f} Hz")
+    rng = np.random.default_rng(np.random.SeedSequence(robot.seed, spawn_key=(attempt,)))
+    robot._place(rng)
+    robot.set_speeds(x)
+    n = round(seconds * rate_hz)
+    t, acc, gyro, markers = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 12, 3))
+    try:
+        for i in range(n):
+            robot._mj.mj_step(robot.model, robot.data, nstep=steps)
+            t[i] = (i + 1) * steps * robot.params.timestep
+            acc[i], gyro[i] = robot.imu()
+            markers[i] = robot.markers()
+    finally:
+        robot.stop()
+    return {"t": t, "accel": acc, "gyro": gyro, "markers": markers}
+
+
 class SimTrials:
     """The simulator as a trial source for the learning loop."""
 
