@@ -1,0 +1,89 @@
+# MPU-6050 accelerometer and gyroscope over I2C (InvenSense MPU-6000/6050 register map, RM-MPU-6000A).
+
+from micropython import const
+
+_SMPLRT_DIV = const(0x19)
+_CONFIG = const(0x1A)
+_GYRO_CONFIG = const(0x1B)
+_ACCEL_CONFIG = const(0x1C)
+_ACCEL_XOUT_H = const(0x3B)
+_PWR_MGMT_1 = const(0x6B)
+_WHO_AM_I = const(0x75)
+_CHIP_ID = const(0x68)
+
+# full-scale codes 0..3: accelerometer 2/4/8/16 g, gyroscope 250/500/1000/2000 deg/s
+_ACCEL_LSB_PER_G = (16384, 8192, 4096, 2048)
+_GYRO_LSB_PER_DPS_X10 = (1310, 655, 328, 164)
+
+
+class MPU6050:
+    def __init__(self, i2c, address=0x68, accel_range=2, gyro_range=2, rate_hz=200):
+        self.i2c = i2c
+        self.address = address
+        self._buf = bytearray(14)
+        self._one = bytearray(1)
+        chip = self._read_reg(_WHO_AM_I)
+        if chip != _CHIP_ID:
+            raise OSError("MPU-6050 not found at 0x%02x (WHO_AM_I 0x%02x, expected 0x68)"
+                          % (address, chip))
+        self._write_reg(_PWR_MGMT_1, 0x01)  # wake, clock from the X gyro PLL
+        self._write_reg(_CONFIG, 0x03)  # DLPF 44 Hz: 1 kHz internal rate
+        if not 4 <= rate_hz <= 1000:
+            raise ValueError("rate_hz must be in 4..1000")
+        self._write_reg(_SMPLRT_DIV, 1000 // rate_hz - 1)
+        self.set_ranges(accel_range, gyro_range)
+        self.bias = [0, 0, 0]  # gyro bias, raw counts
+        self.raw = [0] * 7  # ax ay az temp gx gy gz, raw counts
+
+    def _read_reg(self, reg):
+        self.i2c.readfrom_mem_into(self.address, reg, self._one)
+        return self._one[0]
+
+    def _write_reg(self, reg, value):
+        self._one[0] = value
+        self.i2c.writeto_mem(self.address, reg, self._one)
+
+    def set_ranges(self, accel_range, gyro_range):
+        if not (0 <= accel_range <= 3 and 0 <= gyro_range <= 3):
+            raise ValueError("range codes are 0..3")
+        self.accel_range = accel_range
+        self.gyro_range = gyro_range
+        self._write_reg(_ACCEL_CONFIG, accel_range << 3)
+        self._write_reg(_GYRO_CONFIG, gyro_range << 3)
+
+    def read(self):
+        """One sample into self.raw (gyro bias removed); no allocation."""
+        self.i2c.readfrom_mem_into(self.address, _ACCEL_XOUT_H, self._buf)
+        b = self._buf
+        raw = self.raw
+        for k in range(7):
+            v = (b[2 * k] << 8) | b[2 * k + 1]
+            raw[k] = v - 65536 if v & 0x8000 else v
+        raw[4] -= self.bias[0]
+        raw[5] -= self.bias[1]
+        raw[6] -= self.bias[2]
+        return raw
+
+    def accel_mg(self, k):
+        """Acceleration on axis k (0-2) in mg."""
+        return self.raw[k] * 1000 // _ACCEL_LSB_PER_G[self.accel_range]
+
+    def gyro_mrad_s(self, k):
+        """Rotation rate on axis k (0-2) in mrad/s."""
+        # counts / (LSB per deg/s) * pi/180 * 1000
+        return self.raw[4 + k] * 174533 // (_GYRO_LSB_PER_DPS_X10[self.gyro_range] * 1000)
+
+    def calibrate(self, samples=200, wait=None):
+        """Average the gyro at rest for its bias; `wait()` is called between samples."""
+        if not 1 <= samples <= 2000:
+            raise ValueError("samples must be in 1..2000")
+        self.bias = [0, 0, 0]
+        s0 = s1 = s2 = 0
+        for _ in range(samples):
+            r = self.read()
+            s0 += r[4]
+            s1 += r[5]
+            s2 += r[6]
+            if wait is not None:
+                wait()
+        self.bias = [s0 // samples, s1 // samples, s2 // samples]

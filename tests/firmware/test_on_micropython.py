@@ -1,0 +1,32 @@
+"""The firmware's tests, run under the real MicroPython unix port with fake hardware."""
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.protocol.conftest import micropython_command
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parents[1]
+MODULES = sorted(p.stem for p in HERE.glob("fw_test_*.py"))
+#: the free heap of the smallest supported board after MicroPython's own start (a Pico W)
+SMALL_HEAP = "96k"
+
+
+def run(module: str, heap: str | None = None) -> subprocess.CompletedProcess:
+    env = {**os.environ,
+           "MICROPYPATH": f"{HERE}:{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}"}
+    cmd = [micropython_command()] + (["-X", f"heapsize={heap}"] if heap else [])
+    return subprocess.run([*cmd, str(HERE / "mp_runner.py"), module], capture_output=True,
+                          text=True, env=env, timeout=120)
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_firmware_module(module):
+    p = run(module, SMALL_HEAP)
+    lines = p.stdout.splitlines()
+    failures = [line for line in lines if line.startswith("FAIL")]
+    assert p.returncode == 0 and not failures, p.stdout + p.stderr
+    assert sum(line.startswith("PASS") for line in lines) >= 3, p.stdout + p.stderr
