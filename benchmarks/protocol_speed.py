@@ -99,7 +99,10 @@ def main() -> None:
     if mp is None:
         print("micropython not found: firmware codec figures skipped")
         return
-    env = {**os.environ, "MICROPYPATH": f"{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}"}
+    env = {
+        **os.environ,
+        "MICROPYPATH": f".frozen:{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}",
+    }
     for heap in (None, "64k"):
         cmd = (
             [mp]

@@ -322,8 +322,11 @@ class Codec:
     `tail_len` (the variable-length tail, in `pkt`). `last_error` is a counter index.
     """
 
-    def __init__(self, handler=None):
+    def __init__(self, handler=None, error_handler=None):
         self.handler = handler
+        # called with (codec, counter) for frames that passed the CRC but were refused
+        # (version, flags, unknown id, length, range): seq and msg_id are set, so it can nack
+        self.error_handler = error_handler
         self.rx = bytearray(_MAX_FRAME)
         self.rn = 0
         self.discard = False
@@ -372,6 +375,8 @@ class Codec:
     def _fail(self, c):
         self.counters[c] += 1
         self.last_error = c
+        if c >= C_LENGTH and c != C_OVERSIZE and self.error_handler is not None:
+            self.error_handler(self, c)
         return False
 
     def _frame(self):
@@ -383,19 +388,15 @@ class Codec:
             return self._fail(C_SHORT)
         if not _crc_check(pkt, n):
             return self._fail(C_CRC)
+        self.seq = pkt[2]
+        self.msg_id = pkt[3]
         plen = pkt[4]
         if plen != n - _HEADER_LEN - _CRC_LEN:
             return self._fail(C_LENGTH)
         if pkt[0] != _VERSION:
-            self.seq = pkt[2]
-            self.msg_id = pkt[3]
             return self._fail(C_VERSION)
         if pkt[1]:
-            self.seq = pkt[2]
-            self.msg_id = pkt[3]
             return self._fail(C_FLAGS)
-        self.seq = pkt[2]
-        self.msg_id = pkt[3]
         spec = SPECS.get(pkt[3])
         if spec is None:
             return self._fail(C_UNKNOWN)

@@ -4,6 +4,7 @@
 # +1 full forward). PWM objects and pins are passed in, never created here.
 
 from micropython import const
+from time import ticks_add, ticks_diff
 
 FULL = const(32767)
 
@@ -75,8 +76,6 @@ class Motors:
 
     def set(self, speeds, now_ms):
         """New targets (raw ints); kicks the motors that start from rest below the threshold."""
-        from time import ticks_add
-
         for i in range(self.n):
             s = speeds[i]
             if s < -FULL or s > FULL:
@@ -96,8 +95,6 @@ class Motors:
 
     def update(self, now_ms):
         """End kicks whose time is up (call often: every few ms)."""
-        from time import ticks_diff
-
         for i in range(self.n):
             if self.kicking[i] and ticks_diff(now_ms, self.kick_until[i]) >= 0:
                 self.kicking[i] = False

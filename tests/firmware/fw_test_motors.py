@@ -1,5 +1,5 @@
 # Under MicroPython: the motor drivers and the kick-start.
-from fakes import FakePWM, FakePin
+from fakes import FakePin, FakePWM
 from motors import DRV8833, DRV8876, FULL, Motors
 
 

@@ -44,8 +44,9 @@ def test_configuration_registers():
 
 
 def test_units():
-    imu = MPU6050(_bus(ax=8192, ay=-16384, az=16384, gx=1310 // 10 * 10, gz=-655), accel_range=0,
-                  gyro_range=0)
+    imu = MPU6050(
+        _bus(ax=8192, ay=-16384, az=16384, gx=1310 // 10 * 10, gz=-655), accel_range=0, gyro_range=0
+    )
     imu.read()
     assert imu.accel_mg(0) == 500 and imu.accel_mg(1) == -1000 and imu.accel_mg(2) == 1000
     # 1310 counts at 131 LSB/(deg/s) = 10 deg/s = 174 mrad/s

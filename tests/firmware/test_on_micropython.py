@@ -16,11 +16,18 @@ SMALL_HEAP = "96k"
 
 
 def run(module: str, heap: str | None = None) -> subprocess.CompletedProcess:
-    env = {**os.environ,
-           "MICROPYPATH": f"{HERE}:{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}"}
+    env = {
+        **os.environ,
+        "MICROPYPATH": f".frozen:{HERE}:{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}",
+    }
     cmd = [micropython_command()] + (["-X", f"heapsize={heap}"] if heap else [])
-    return subprocess.run([*cmd, str(HERE / "mp_runner.py"), module], capture_output=True,
-                          text=True, env=env, timeout=120)
+    return subprocess.run(
+        [*cmd, str(HERE / "mp_runner.py"), module],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
 
 
 @pytest.mark.parametrize("module", MODULES)

@@ -26,7 +26,10 @@ def micropython_command() -> str:
 
 class MicroPythonCodec:
     def __init__(self) -> None:
-        env = {**os.environ, "MICROPYPATH": f"{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}"}
+        env = {
+            **os.environ,
+            "MICROPYPATH": f".frozen:{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}",
+        }
         self.proc = subprocess.Popen(
             [micropython_command(), str(Path(__file__).with_name("mp_codec_server.py"))],
             stdin=subprocess.PIPE,

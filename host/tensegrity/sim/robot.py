@@ -178,8 +178,9 @@ class SimRobot:
         return SimTrialResult(result, np.array(yaws), float(np.median(zmax - zmin)) * 100.0)
 
 
-def record(robot: SimRobot, x: np.ndarray, seconds: float, rate_hz: float = 200.0,
-           attempt: int = 0) -> dict[str, np.ndarray]:
+def record(
+    robot: SimRobot, x: np.ndarray, seconds: float, rate_hz: float = 200.0, attempt: int = 0
+) -> dict[str, np.ndarray]:
     """Run gait x and sample the IMU and the strut-end markers at rate_hz (the firmware's rate).
 
     Returns t (s), accel (m/s^2, specific force in the board's frame), gyro (rad/s, board frame),
@@ -189,8 +190,9 @@ def record(robot: SimRobot, x: np.ndarray, seconds: float, rate_hz: float = 200.
         raise ValueError(f"seconds and rate_hz must be > 0, got {seconds!r}, {rate_hz!r}")
     steps = round(1.0 / rate_hz / robot.params.timestep)
     if steps < 1:
-        raise ValueError(f"rate_hz {rate_hz} is above the simulation rate "
-                         f"{1.0 / robot.params.timestep:.0f} Hz")
+        raise ValueError(
+            f"rate_hz {rate_hz} is above the simulation rate {1.0 / robot.params.timestep:.0f} Hz"
+        )
     rng = np.random.default_rng(np.random.SeedSequence(robot.seed, spawn_key=(attempt,)))
     robot._place(rng)
     robot.set_speeds(x)

@@ -1,0 +1,223 @@
+# Under MicroPython: the board's command handling and safety rules, with a fake link and clock.
+import gc
+from array import array
+from time import ticks_add
+
+import schema
+from app import Board
+from codec import Codec
+from fakes import FakePWM
+from motors import DRV8833, FULL, Motors
+
+
+class FakeLink:
+    def __init__(self):
+        self.inbox = bytearray()
+        self.out = []
+
+    def readinto(self, buf):
+        n = min(len(buf), len(self.inbox))
+        if not n:
+            return None
+        buf[:n] = self.inbox[:n]
+        self.inbox = self.inbox[n:]
+        return n
+
+    def write(self, buf, n):
+        self.out.append(bytes(buf[:n]))
+
+
+class Host:
+    """Encodes commands with the firmware codec, decodes what the board says."""
+
+    def __init__(self):
+        self.enc = Codec()
+        self.got = []
+        self.dec = Codec(self._on)
+        self.vals = array("i", [0] * 24)
+
+    def _on(self, c):
+        self.got.append((c.spec.name, c.seq, list(c.vals[: c.spec.n])))
+
+    def frame(self, msg_id, seq, values=(), version=1):
+        for i in range(len(values)):
+            self.vals[i] = values[i]
+        n = self.enc.encode(msg_id, seq, self.vals)
+        f = bytearray(self.enc.tx[:n])
+        if version != 1:  # rebuild with another version byte: only the board's checks matter
+            pkt = bytearray(self.enc.txpkt[: 5 + self.enc.txpkt[4] + 4])
+            pkt[0] = version
+            from codec import _cobs_encode, _crc_put
+
+            _crc_put(pkt, len(pkt) - 4)
+            out = bytearray(300)
+            f = out[: _cobs_encode(pkt, len(pkt), out)]
+        return bytes(f)
+
+    def read(self, link):
+        for f in link.out:
+            self.dec.feed(f)
+        link.out.clear()
+        got, self.got = self.got, []
+        return got
+
+
+def setup(start_ms=1000):
+    pwms = [FakePWM() for _ in range(6)]
+    motors = Motors([DRV8833(pwms[2 * i], pwms[2 * i + 1]) for i in range(3)], kick_ms=0)
+    link = FakeLink()
+    board = Board(link, motors, board_id=0x1234, name="tinypico", link_timeout_ms=250)
+    board.poll(start_ms)
+    return board, link, Host(), pwms
+
+
+def test_motors_start_stopped_and_nothing_is_sent_unasked():
+    board, link, host, pwms = setup()
+    assert all(p.duty_u16() == 0 for p in pwms) and not board.running()
+    assert link.out == []
+
+
+def test_set_speeds_is_acked_and_drives_the_motors():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 5, (FULL, -FULL, 0, 0))
+    board.poll(1010)
+    assert host.read(link) == [("ack", 0, [5, 1])]
+    assert board.motors.now == [FULL, -FULL, 0]
+    assert pwms[0].duty_u16() == 65535 and pwms[3].duty_u16() == 65535
+
+
+def test_link_loss_stops_the_motors_within_the_timeout_and_reports_it():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 1, (FULL, FULL, FULL, 0))
+    board.poll(1000)
+    host.read(link)
+    board.poll(1250)
+    assert board.running()
+    board.poll(1251)
+    assert not board.running() and all(p.duty_u16() == 0 for p in pwms)
+    got = host.read(link)
+    assert got[0][0] == "fault" and got[0][2][0] == schema.FAULT_LINK_LOST
+    assert board.link_losses == 1
+
+
+def test_heartbeats_keep_the_motors_running():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0))
+    board.poll(1000)
+    for k in range(10):
+        link.inbox += host.frame(0x03, 2 + k, (k,))
+        board.poll(1000 + 200 * (k + 1))
+        assert board.running()
+    board.poll(1000 + 200 * 10 + 251)
+    assert not board.running()
+
+
+def test_link_timeout_across_the_tick_wraparound():
+    start = ticks_add(0, -100)  # the ticks wrap 100 ms after the command
+    board, link, host, pwms = setup(start)
+    link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0))
+    board.poll(start)
+    board.poll(ticks_add(start, 200))
+    assert board.running()
+    board.poll(ticks_add(start, 251))
+    assert not board.running()
+
+
+def test_out_of_range_command_is_nacked_and_actuates_nothing():
+    board, link, host, pwms = setup()
+    # -32768 is outside -32767..32767: the codec refuses it
+    frame = bytearray(host.frame(0x01, 9, (0, 0, 0, 0)))
+    pkt = bytearray(host.enc.txpkt[:13])
+    pkt[5], pkt[6] = 0x00, 0x80  # m1 = -32768
+    from codec import _cobs_encode, _crc_put
+
+    _crc_put(pkt, 9 + 4)
+    out = bytearray(40)
+    frame = out[: _cobs_encode(pkt, 17, out)]
+    link.inbox += frame
+    board.poll(1010)
+    assert host.read(link) == [("nack", 0, [9, 1, schema.ERR_OUT_OF_RANGE])]
+    assert not board.running() and all(p.duty_u16() == 0 for p in pwms)
+
+
+def test_wrong_version_and_board_messages_are_nacked():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 3, (FULL, 0, 0, 0), version=2)
+    link.inbox += host.frame(0x80, 4, (1, 1))  # an ack sent to the board
+    board.poll(1010)
+    got = host.read(link)
+    assert got == [
+        ("nack", 0, [3, 1, schema.ERR_VERSION]),
+        ("nack", 1, [4, 0x80, schema.ERR_UNKNOWN_MSG]),
+    ]
+    assert not board.running()
+
+
+def test_retries_are_reacked_not_reacted_and_old_frames_dropped():
+    board, link, host, pwms = setup()
+    go = host.frame(0x01, 10, (FULL, 0, 0, 0))
+    stop = host.frame(0x02, 11)
+    link.inbox += go + stop + stop + go  # a retried stop, then a stale go
+    board.poll(1010)
+    got = host.read(link)
+    assert [g[0] for g in got] == ["ack", "ack", "ack"]
+    assert [g[2][0] for g in got] == [10, 11, 11]
+    assert not board.running()
+
+
+def test_time_to_live_stops_the_motors():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 100))
+    board.poll(1000)
+    link.inbox += host.frame(0x03, 2, (0,))
+    board.poll(1099)
+    assert board.running()
+    board.poll(1100)
+    assert not board.running()
+
+
+def test_get_info():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x04, 1)
+    board.poll(1010)
+    got = host.read(link)
+    assert got[0][0] == "info" and got[0][2][:5] == [1, 0, 1, 0, 3]
+    assert host.dec.big == 0x1234 and got[1] == ("ack", 1, [1, 4])
+
+
+def test_telemetry_allocates_nothing_per_frame():
+    board, link, host, pwms = setup()
+
+    class Null:
+        def readinto(self, buf):
+            return None
+
+        def write(self, buf, n):
+            pass
+
+    board.link = Null()
+    for k in range(20):
+        board.telemetry(1000 + k)
+    gc.collect()
+    a = gc.mem_alloc()
+    for k in range(200):
+        board.telemetry(2000 + k)
+        board.poll(2000 + k)
+    assert gc.mem_alloc() - a == 0, gc.mem_alloc() - a
+
+
+def test_run_stops_the_motors_when_its_tasks_end():
+    import asyncio
+
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 1, (FULL, FULL, FULL, 0))
+
+    async def main():
+        try:
+            await asyncio.wait_for(__import__("app").run(board), 0.4)
+        except TimeoutError:
+            pass
+
+    asyncio.run(main())
+    # the link went quiet after the one command: stopped by the link-loss rule, then by run()
+    assert not board.running() and board.link_losses == 1
