@@ -7,10 +7,9 @@
 from array import array
 from time import ticks_add, ticks_diff, ticks_ms
 
-from micropython import const
-
 import schema
 from codec import C_FLAGS, C_LENGTH, C_RANGE, C_UNKNOWN, C_VERSION, Codec
+from micropython import const
 from seqfilter import ACT, DROP, SeqFilter
 
 FW_VERSION = (0, 1, 0)
@@ -35,7 +34,7 @@ _NACK_FOR = {C_VERSION: schema.ERR_VERSION, C_FLAGS: schema.ERR_FLAGS,
 
 class Board:
     def __init__(self, link, motors, imu=None, odometry=None, battery=None, board_id=0,
-                 name="strut", link_timeout_ms=250, telemetry_hz=50):
+                 name="strut", link_timeout_ms=250, telemetry_hz=50, low_battery_v=0.0):
         self.link = link  # .readinto(buf) -> n or None; .write(buf, n)
         self.motors = motors
         self.imu = imu
@@ -54,6 +53,9 @@ class Board:
         self.ttl_until = None
         self.link_losses = 0
         self.now_ms = 0
+        self.low_battery_v = low_battery_v
+        self.battery_low = False
+        self._battery_check_ms = None
         motors.stop()  # motors start stopped, whatever state the pins were left in
 
     # sending
@@ -103,6 +105,9 @@ class Board:
         v = c.vals
         msg_id = c.msg_id
         if msg_id == _SET_SPEEDS:
+            if self.battery_low:
+                self._answer(False, c.seq, msg_id, schema.ERR_FAULTED)
+                return False
             self.motors.set((v[0], v[1], v[2]), self.now_ms)
             self.ttl_until = ticks_add(self.now_ms, v[3]) if v[3] else None
         elif msg_id == _STOP:
@@ -159,7 +164,20 @@ class Board:
                 self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms)
             elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:
                 self.stop()
+        if self.battery is not None and (self._battery_check_ms is None or ticks_diff(
+                now_ms, self._battery_check_ms) >= 1000):
+            self._check_battery(now_ms)
         self.motors.update(now_ms)
+
+    def _check_battery(self, now_ms):
+        self._battery_check_ms = now_ms
+        volts = self.battery()
+        if not self.battery_low and volts < self.low_battery_v:
+            self.battery_low = True
+            self.stop()
+            self.fault(schema.FAULT_LOW_BATTERY, int(volts * 1000))
+        elif self.battery_low and volts > self.low_battery_v + 0.1:
+            self.battery_low = False
 
     def telemetry(self, now_ms):
         """Encode and send one telemetry frame (no allocation once running)."""

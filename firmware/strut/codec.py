@@ -4,11 +4,11 @@
 # (the hot loops are viper functions over preallocated bytearrays). The message definitions come
 # from schema.py, the same file the host imports.
 
-import micropython
-from micropython import const
 from array import array
 
+import micropython
 import schema
+from micropython import const
 
 _VERSION = const(1)
 _HEADER_LEN = const(5)
@@ -400,7 +400,8 @@ class Codec:
         spec = SPECS.get(pkt[3])
         if spec is None:
             return self._fail(C_UNKNOWN)
-        if plen != spec.size and not (spec.tail_max >= 0 and spec.size <= plen <= spec.size + spec.tail_max):
+        tail_ok = spec.tail_max >= 0 and spec.size <= plen <= spec.size + spec.tail_max
+        if plen != spec.size and not tail_ok:
             return self._fail(C_LENGTH)
         if _unpack(pkt, spec.layout, spec.limits, self.vals) >= 0:
             return self._fail(C_RANGE)

@@ -3,8 +3,9 @@
 # Speeds are integers -32767..32767 (the protocol's raw units: -1 full backward, 0 stopped,
 # +1 full forward). PWM objects and pins are passed in, never created here.
 
-from micropython import const
 from time import ticks_add, ticks_diff
+
+from micropython import const
 
 FULL = const(32767)
 

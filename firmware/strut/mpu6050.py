@@ -1,4 +1,5 @@
-# MPU-6050 accelerometer and gyroscope over I2C (InvenSense MPU-6000/6050 register map, RM-MPU-6000A).
+# MPU-6050 accelerometer and gyroscope over I2C
+# (InvenSense, MPU-6000/MPU-6050 Register Map and Descriptions, RM-MPU-6000A).
 
 from micropython import const
 

@@ -213,11 +213,36 @@ def test_run_stops_the_motors_when_its_tasks_end():
     link.inbox += host.frame(0x01, 1, (FULL, FULL, FULL, 0))
 
     async def main():
+        task = asyncio.create_task(__import__("app").run(board))
+        await asyncio.sleep_ms(400)
+        task.cancel()
         try:
-            await asyncio.wait_for(__import__("app").run(board), 0.4)
-        except TimeoutError:
+            await task
+        except asyncio.CancelledError:
             pass
 
     asyncio.run(main())
     # the link went quiet after the one command: stopped by the link-loss rule, then by run()
     assert not board.running() and board.link_losses == 1
+
+
+def test_low_battery_stops_the_motors_and_refuses_to_start_them():
+    volts = [4.0]
+    board, link, host, pwms = setup()
+    board.battery = lambda: volts[0]
+    board.low_battery_v = 3.3
+    link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0))
+    board.poll(2000)
+    assert board.running()
+    host.read(link)
+    volts[0] = 3.1
+    link.inbox += host.frame(0x03, 2, (0,))
+    board.poll(3000)
+    assert not board.running()
+    faults = [g[2] for g in host.read(link) if g[0] == "fault"]
+    assert len(faults) == 1 and faults[0][0] == schema.FAULT_LOW_BATTERY
+    assert 3090 <= faults[0][2] <= 3100  # detail: the battery in mV
+    link.inbox += host.frame(0x01, 3, (FULL, 0, 0, 0))
+    board.poll(3010)
+    assert [g[2] for g in host.read(link)] == [[3, 1, schema.ERR_FAULTED]]
+    assert not board.running()
