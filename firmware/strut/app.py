@@ -11,8 +11,7 @@ import schema
 from codec import C_FLAGS, C_LENGTH, C_RANGE, C_UNKNOWN, C_VERSION, Codec
 from micropython import const
 from seqfilter import ACT, DROP, SeqFilter
-
-FW_VERSION = (0, 1, 0)
+from version import VERSION as FW_VERSION
 
 _SET_SPEEDS = const(0x01)
 _STOP = const(0x02)

@@ -37,6 +37,17 @@ BOARDS = {
         "uart": (0, 0, 1),
         "wdt": True,
     },
+    # no hardware: the MicroPython unix port, for tests and the firmware-in-the-loop simulator
+    "virtual": {
+        "mcu": "unix",
+        "motor_driver": "drv8833",
+        "motors": ((0, 1), (2, 3), (4, 5)),
+        "i2c": None,
+        "battery_adc": None,
+        "battery_scale": 0.0,
+        "uart": None,
+        "wdt": False,
+    },
 }
 
 LINKS = ("usb", "uart", "tcp")
@@ -79,6 +90,8 @@ def check_config(cfg):
         v = out[key]
         if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
             raise ValueError("%s must be an integer in %d..%d, got %r" % (key, lo, hi, v))
-    if out["link"] == "tcp" and not out["wifi_ssid"]:
+    if out["board"] == "virtual" and out["link"] == "uart":
+        raise ValueError("the virtual board has no UART: link usb or tcp")
+    if out["link"] == "tcp" and not out["wifi_ssid"] and out["board"] != "virtual":
         raise ValueError("link tcp needs wifi_ssid")
     return out

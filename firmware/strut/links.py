@@ -19,11 +19,18 @@ class UartLink:
 
 
 class StdioLink:
-    """USB CDC through stdin/stdout (the REPL must not be using it: main.py runs instead)."""
+    """USB CDC through stdin/stdout (the REPL must not be using it: main.py runs instead).
+
+    Ctrl-C (0x03) is a data byte here, so it no longer interrupts: frames carry it often.
+    """
 
     def __init__(self):
         import select
         import sys
+
+        import micropython
+
+        micropython.kbd_intr(-1)
 
         self._in = sys.stdin.buffer
         self._out = sys.stdout.buffer
