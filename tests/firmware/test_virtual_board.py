@@ -1,46 +1,21 @@
 """The real firmware app on the MicroPython unix port, reached over TCP by the host codec."""
 
-import os
 import socket
-import subprocess
 import time
-from pathlib import Path
 
 import pytest
 from tensegrity.link.codec import StreamDecoder, encode, encode_packet
 
-from tests.protocol.conftest import micropython_command
-
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.firmware.virtual import virtual_board
 
 
 @pytest.fixture
 def board():
-    port = free_port()
-    env = {
-        **os.environ,
-        "MICROPYPATH": f".frozen:{HERE}:{ROOT / 'firmware' / 'strut'}:{ROOT / 'protocol'}",
-    }
-    proc = subprocess.Popen(
-        [micropython_command(), str(HERE / "virtual_board.py"), str(port)],
-        stdout=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    assert proc.stdout.readline().startswith("listening")
-    sock = socket.create_connection(("127.0.0.1", port), timeout=5)
-    sock.settimeout(0.05)
-    yield sock
-    sock.close()
-    proc.kill()
-    proc.wait()
+    with virtual_board() as port:
+        sock = socket.create_connection(("127.0.0.1", port), timeout=5)
+        sock.settimeout(0.05)
+        yield sock
+        sock.close()
 
 
 def read_until(sock, dec, want, timeout_s=3.0):
