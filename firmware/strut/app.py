@@ -54,6 +54,8 @@ class Board:
         self.now_ms = 0
         self.low_battery_v = low_battery_v
         self.battery_low = False
+        self.last_frame_ms = None
+        self._interruptible = None
         self._battery_check_ms = None
         motors.stop()  # motors start stopped, whatever state the pins were left in
 
@@ -80,11 +82,13 @@ class Board:
 
     # receiving
     def _on_refused(self, codec, counter):
+        self.last_frame_ms = self.now_ms
         error = _NACK_FOR.get(counter)
         if error is not None:
             self._answer(False, codec.seq, codec.msg_id, error)
 
     def _on_message(self, c):
+        self.last_frame_ms = self.now_ms
         msg_id = c.msg_id
         if msg_id >= 0x80:  # board-to-host messages are not commands
             self._answer(False, c.seq, msg_id, schema.ERR_UNKNOWN_MSG)
@@ -167,6 +171,13 @@ class Board:
                 now_ms, self._battery_check_ms) >= 1000):
             self._check_battery(now_ms)
         self.motors.update(now_ms)
+        set_interrupt = getattr(self.link, "set_interrupt", None)
+        if set_interrupt is not None:
+            idle = not self.running() and (self.last_frame_ms is None or ticks_diff(
+                now_ms, self.last_frame_ms) > 1000)
+            if idle != self._interruptible:
+                self._interruptible = idle
+                set_interrupt(idle)
 
     def _check_battery(self, now_ms):
         self._battery_check_ms = now_ms
@@ -177,6 +188,8 @@ class Board:
             self.fault(schema.FAULT_LOW_BATTERY, int(volts * 1000))
         elif self.battery_low and volts > self.low_battery_v + 0.1:
             self.battery_low = False
+        self.last_frame_ms = None
+        self._interruptible = None
 
     def telemetry(self, now_ms):
         """Encode and send one telemetry frame (no allocation once running)."""

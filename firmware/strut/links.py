@@ -21,7 +21,8 @@ class UartLink:
 class StdioLink:
     """USB CDC through stdin/stdout (the REPL must not be using it: main.py runs instead).
 
-    Ctrl-C (0x03) is a data byte here, so it no longer interrupts: frames carry it often.
+    Ctrl-C (0x03) is a data byte here, so it interrupts only while the link is idle (no valid
+    frame for a second and the motors off): then mpremote can reach the REPL to reflash.
     """
 
     def __init__(self):
@@ -30,13 +31,18 @@ class StdioLink:
 
         import micropython
 
-        micropython.kbd_intr(-1)
+        self._kbd_intr = micropython.kbd_intr
+        self.set_interrupt(False)
 
         self._in = sys.stdin.buffer
         self._out = sys.stdout.buffer
         self._poll = select.poll()
         self._poll.register(sys.stdin, select.POLLIN)
         self._one = bytearray(1)
+
+    def set_interrupt(self, on):
+        """Ctrl-C interrupts (for mpremote) only while no host is talking and motors are off."""
+        self._kbd_intr(3 if on else -1)
 
     def readinto(self, buf):
         n = 0

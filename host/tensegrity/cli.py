@@ -97,6 +97,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="on a simulated robot, write best_gait.gif of the best gait",
     )
     learn.add_argument("--quiet", action="store_true", help="print only the summary")
+    fl = sub.add_parser("flash", help="copy the firmware to a strut board and check it answers")
+    fl.add_argument("--port", required=True, help="the board's serial port (mpremote's name)")
+    fl.add_argument(
+        "--board",
+        default=None,
+        help="board profile: tinypico, esp32s3, picow, virtual (default: the config's,"
+        " else tinypico)",
+    )
+    fl.add_argument("--config", type=Path, default=None, help="board config JSON to write")
+    fl.add_argument("--no-check", action="store_true", help="skip the info check after reset")
+
     sim = sub.add_parser("sim", help="the simulated robot: render a gait, calibrate the model")
     simsub = sim.add_subparsers(dest="sim_command", required=True, parser_class=_Parser)
     render = simsub.add_parser("render", help="write a GIF of a gait (offscreen)")
@@ -295,6 +306,25 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_learn(args, parser)
         if args.command == "sim":
             return _cmd_sim(args)
+        if args.command == "flash":
+            from .flash import flash
+
+            info = flash(
+                args.port,
+                args.board,
+                args.config,
+                check=not args.no_check,
+                log=lambda line: print(line, file=sys.stderr),
+            )
+            if info:
+                print(
+                    f"flashed: board {info['board']!r}, id {info['board_id']:#x}, protocol "
+                    f"{info['protocol']}, firmware {info['fw_major']}.{info['fw_minor']}."
+                    f"{info['fw_patch']}"
+                )
+            else:
+                print("flashed")
+            return 0
     except (TensegrityError, ValueError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 1
