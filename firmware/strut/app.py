@@ -93,7 +93,9 @@ class Board:
         if msg_id >= 0x80:  # board-to-host messages are not commands
             self._answer(False, c.seq, msg_id, schema.ERR_UNKNOWN_MSG)
             return
-        verdict = self.filter.check(c.seq)
+        # get_info opens a host's session: acted on whatever its seq (it actuates nothing), and
+        # the commands after it must be newer than it (a host that reconnects starts at seq 0)
+        verdict = ACT if msg_id == _GET_INFO else self.filter.check(c.seq)
         if verdict == DROP:
             return
         # any valid command, retries included, proves the link is alive

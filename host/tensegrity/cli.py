@@ -14,7 +14,7 @@ from . import TensegrityError, __version__
 from .journal import TrialRecord
 from .learn import ALGORITHMS, PROFILES
 from .learn.acquisition import MAXIMISERS
-from .trial import DEFAULT_ROBOT
+from .trial import DEFAULT_ROBOT, ROBOTS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     learn.add_argument(
         "--robot",
         default=None,
-        help=f"what runs the trials (default {DEFAULT_ROBOT}; also function:hartmann3)",
+        help=f"what runs the trials (default {DEFAULT_ROBOT}; {', '.join(ROBOTS)})",
     )
     learn.add_argument(
         "--algorithm",
@@ -97,6 +97,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="on a simulated robot, write best_gait.gif of the best gait",
     )
     learn.add_argument("--quiet", action="store_true", help="print only the summary")
+    learn.add_argument(
+        "--auto",
+        action="store_true",
+        help="keep every trial without asking (a rig that resets itself)",
+    )
+
+    drive = sub.add_parser("drive", help="run one gait and print the trial's result")
+    drive.add_argument("--robot", default=DEFAULT_ROBOT, help=f"robot ({', '.join(ROBOTS)})")
+    drive.add_argument("gait", nargs=3, type=_unit_float, metavar=("V1", "V2", "V3"))
+    drive.add_argument("--seconds", type=float, default=3.0, help="trial length (default 3)")
+
+    mon = sub.add_parser("monitor", help="show a strut board's live telemetry")
+    mon.add_argument("--port", required=True, help="serial port or pyserial URL")
+    mon.add_argument("--seconds", type=float, default=None, help="stop after this long")
     fl = sub.add_parser("flash", help="copy the firmware to a strut board and check it answers")
     fl.add_argument("--port", required=True, help="the board's serial port (mpremote's name)")
     fl.add_argument(
@@ -199,6 +213,7 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
                 "cannot be given with it (only --trials, to extend the run)"
             )
         run = LearningRun.resume(args.resume, trials=args.trials)
+        run.operator = _operator(run.settings.robot, args.auto)
         for warning in run.journal.warnings:
             print(f"tensegrity: warning: {warning}", file=sys.stderr)
         print(
@@ -219,7 +234,7 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         if out is None:
             stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
             out = Path("runs") / f"{stamp}-{settings.algorithm}-seed{seed}"
-        run = LearningRun.start(out, settings)
+        run = LearningRun.start(out, settings, operator=_operator(settings.robot, args.auto))
         print(
             f"run {run.path}: {settings.algorithm}, profile {settings.profile}, "
             f"robot {settings.robot}, seed {seed}, {settings.trials} trials",
@@ -260,6 +275,88 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         variant = run.settings.robot.partition(":")[2] or "intact"
         gif = render_gait(best[0], run.path / "best_gait.gif", variant=variant)
         print(f"best gait, rendered: {gif}")
+    return 0
+
+
+def _operator(robot: str, auto: bool):
+    """The console operator for a real robot, unless --auto; simulated trials need none."""
+    if auto or not robot.endswith(".toml"):
+        return None
+    from .prompts import ConsoleOperator
+
+    return ConsoleOperator(ask=input, say=lambda line: print(line, file=sys.stderr))
+
+
+def _cmd_drive(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    x = np.array(args.gait)
+    if args.seconds <= 0 or args.seconds > 60:
+        raise ValueError(f"--seconds must be in (0, 60], got {args.seconds}")
+    if args.robot.startswith("sim"):
+        from .sim.robot import SimRobot
+
+        variant = args.robot.partition(":")[2] or "intact"
+        result = SimRobot(variant).trial(x, 0, duration_s=args.seconds).result
+    else:
+        from .trial import RobotTrials, open_trials
+
+        source = open_trials(args.robot, 0)
+        if isinstance(source, RobotTrials):
+            source.trial_s = args.seconds
+        try:
+            result = source.run(x, 0)
+        finally:
+            source.close()
+    turned = ", stopped on yaw" if result.stopped_on_yaw else ""
+    print(
+        f"gait {x[0]:.3f} {x[1]:.3f} {x[2]:.3f}: {result.distance_cm:.2f} cm in "
+        f"{result.duration_s:.2f} s, {result.speed_cm_s:.2f} cm/s{turned}"
+    )
+    return 0
+
+
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    import time
+
+    from .robots.strut import StrutRobot
+
+    robot = StrutRobot(args.port)
+    info = robot.info or {}
+    print(
+        f"board {info.get('board')!r} id {info.get('board_id', 0):#x}, protocol "
+        f"{info.get('protocol')}, firmware {info.get('fw_major')}.{info.get('fw_minor')}."
+        f"{info.get('fw_patch')}, {info.get('n_motors')} motors"
+    )
+    end = None if args.seconds is None else time.monotonic() + args.seconds
+    try:
+        while end is None or time.monotonic() < end:
+            frames = robot.decoder.counters["frames"]
+            t0 = time.monotonic()
+            robot.hold(1.0)  # heartbeats keep the board's link alive while we watch
+            rate = (robot.decoder.counters["frames"] - frames) / (time.monotonic() - t0)
+            t = robot.telemetry.fields() if robot.telemetry is not None else None
+            bad = {k: v for k, v in robot.decoder.counters.items() if v and k != "frames"}
+            line = f"{rate:6.1f} frames/s"
+            if t is not None:
+                line += (
+                    f"  acc {t['ax']:+.2f} {t['ay']:+.2f} {t['az']:+.2f} g"
+                    f"  gyro {t['gx']:+.2f} {t['gy']:+.2f} {t['gz']:+.2f} rad/s"
+                    f"  yaw {t['yaw']:+.3f}  odo {t['odo_x']:+.3f} {t['odo_y']:+.3f} m"
+                    f"  motors {t['m1']:+.2f} {t['m2']:+.2f} {t['m3']:+.2f}"
+                    f"  battery {t['battery']:.2f} V  board dropped {t['dropped']}"
+                    f"  link losses {t['watchdog']}"
+                )
+            if bad:
+                line += f"  host dropped {bad}"
+            for f in robot.faults:
+                line += f"  FAULT {f.fields()['code']}"
+            robot.faults.clear()
+            print(line, flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        robot.close()
     return 0
 
 
@@ -306,6 +403,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_learn(args, parser)
         if args.command == "sim":
             return _cmd_sim(args)
+        if args.command == "drive":
+            return _cmd_drive(args)
+        if args.command == "monitor":
+            return _cmd_monitor(args)
         if args.command == "flash":
             from .flash import flash
 
@@ -328,6 +429,9 @@ def main(argv: list[str] | None = None) -> int:
     except (TensegrityError, ValueError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("tensegrity: interrupted; motors stopped", file=sys.stderr)
+        return 130
     parser.error(f"unknown command {args.command!r}")
 
 

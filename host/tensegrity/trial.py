@@ -121,12 +121,102 @@ class FunctionTrials:
         pass
 
 
+class RobotTrials:
+    """A real robot and a tracker: the paper's trial, timed by the clock.
+
+    The yaw is sampled at 10 Hz and fed to the yaw rule; the motors stop on every way out. A
+    tracker that loses the robot makes the trial fail (TrialError), never a distance of 0.
+    """
+
+    def __init__(
+        self,
+        robot,
+        tracker,
+        name: str,
+        yaw_rule: str = "strikes",
+        trial_s: float = TRIAL_S,
+        limit_rad: float = YAW_LIMIT_RAD,
+    ) -> None:
+        if yaw_rule not in ("strikes", "plain"):
+            raise ValueError(f"yaw_rule must be 'strikes' or 'plain', got {yaw_rule!r}")
+        self.robot = robot
+        self.tracker = tracker
+        self.name = name
+        self.yaw_rule = yaw_rule
+        self.trial_s = trial_s
+        self.limit_rad = limit_rad
+
+    def _wait_until(self, t: float) -> None:
+        import time
+
+        remaining = t - time.monotonic()
+        if remaining > 0:
+            hold = getattr(self.robot, "hold", None)
+            if hold is not None:
+                hold(remaining)  # keeps the link alive meanwhile
+            else:
+                time.sleep(remaining)
+
+    def run(self, x: np.ndarray, attempt: int) -> TrialResult:
+        import time
+
+        from .trackers import TrackingLost, wrap
+
+        rule = (
+            StrikeRule(self.limit_rad)
+            if self.yaw_rule == "strikes"
+            else PlainYawRule(self.limit_rad)
+        )
+        live = self.tracker.live
+        try:
+            start = self.tracker.pose() if live else None
+            last = start
+            stopped = False
+            t0 = time.monotonic()
+            try:
+                self.robot.set_speeds(x)
+                for k in range(round(self.trial_s * YAW_RATE_HZ)):
+                    self._wait_until(t0 + (k + 1) / YAW_RATE_HZ)
+                    if live:
+                        last = self.tracker.pose()
+                        if rule.update(wrap(last.yaw_rad - start.yaw_rad)):
+                            stopped = True
+                            break
+            finally:
+                self.robot.stop()
+            elapsed = min(time.monotonic() - t0, self.trial_s)
+            if live:
+                distance = math.hypot(last.x_cm - start.x_cm, last.y_cm - start.y_cm)
+            else:
+                distance, stopped = self.tracker.final()
+        except TrackingLost as e:
+            raise TrialError(f"tracking lost: {e}") from e
+        return TrialResult(distance / self.trial_s, distance, elapsed, stopped)
+
+    def close(self) -> None:
+        try:
+            self.robot.close()
+        finally:
+            self.tracker.close()
+
+
 DEFAULT_ROBOT = "sim:intact"
-ROBOTS = ("sim:intact", "sim:damaged", "sim:rigid", "function:corners", "function:hartmann3")
+ROBOTS = (
+    "sim:intact",
+    "sim:damaged",
+    "sim:rigid",
+    "function:corners",
+    "function:hartmann3",
+    "ROBOT.toml",
+)
 
 
 def open_trials(spec: str, seed: int) -> TrialSource:
-    """A trial source from a robot spec: sim[:intact|damaged|rigid], function:NAME."""
+    """A trial source from a robot spec: sim[:intact|damaged|rigid], function:NAME, FILE.toml."""
+    if spec.endswith(".toml"):
+        from .config import open_robot_config
+
+        return open_robot_config(spec)
     kind, _, arg = spec.partition(":")
     if kind == "function":
         return FunctionTrials(arg or "corners")

@@ -246,3 +246,15 @@ def test_low_battery_stops_the_motors_and_refuses_to_start_them():
     board.poll(3010)
     assert [g[2] for g in host.read(link)] == [[3, 1, schema.ERR_FAULTED]]
     assert not board.running()
+
+
+def test_get_info_opens_a_new_session_whatever_its_seq():
+    board, link, host, pwms = setup()
+    link.inbox += host.frame(0x01, 200, (FULL, 0, 0, 0))
+    board.poll(1000)
+    host.read(link)
+    # a new host starts at seq 0, which is "older" than 200: its get_info is still answered
+    link.inbox += host.frame(0x04, 0) + host.frame(0x02, 1)
+    board.poll(1010)
+    got = host.read(link)
+    assert [g[0] for g in got] == ["info", "ack", "ack"] and not board.running()

@@ -1,0 +1,264 @@
+"""Trackers, the hardware trial runner, the operator, robot configs, drive and monitor."""
+
+import math
+import signal
+import subprocess
+import sys
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from tensegrity.config import ConfigError, load
+from tensegrity.prompts import ConsoleOperator
+from tensegrity.trackers import TrackingLost, yaw_from_quaternion
+from tensegrity.trackers.manual import ManualTracker
+from tensegrity.trackers.mocap import MocapTracker
+from tensegrity.trial import RobotTrials, TrialError, TrialResult
+
+from .fake_qik import FakeQik
+
+
+class FakeMocap:
+    """A generated libmotioncapture-like stream: a body moving at a speed, turning at a rate."""
+
+    def __init__(self, speed_m_s=0.1, yaw_rate=0.0, drop_after_s=None, rate_hz=100):
+        self.t0 = time.monotonic()
+        self.speed, self.yaw_rate, self.drop_after_s = speed_m_s, yaw_rate, drop_after_s
+        self.period = 1.0 / rate_hz
+        self.rigidBodies = {}
+
+    def waitForNextFrame(self):
+        time.sleep(self.period)
+        t = time.monotonic() - self.t0
+        if self.drop_after_s is not None and t > self.drop_after_s:
+            self.rigidBodies = {}
+            return
+        yaw = self.yaw_rate * t
+        q = SimpleNamespace(w=math.cos(yaw / 2), x=0.0, y=0.0, z=math.sin(yaw / 2))
+        self.rigidBodies = {
+            "robot": SimpleNamespace(position=(self.speed * t, 0.0, 0.05), rotation=q)
+        }
+
+
+class Recorder:
+    def __init__(self):
+        self.calls = []
+
+    def set_speeds(self, x):
+        self.calls.append(("set", tuple(x)))
+
+    def stop(self):
+        self.calls.append(("stop",))
+
+    def close(self):
+        pass
+
+
+def wait_pose(tracker, timeout_s=2.0):
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return tracker.pose()
+        except TrackingLost:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.01)
+
+
+def test_yaw_from_quaternion():
+    a = 0.8
+    assert yaw_from_quaternion(math.cos(a / 2), 0, 0, math.sin(a / 2)) == pytest.approx(a)
+
+
+def test_mocap_trial_measures_distance_over_three_seconds():
+    tracker = MocapTracker(FakeMocap(speed_m_s=0.1), "robot")
+    wait_pose(tracker)
+    robot = Recorder()
+    trials = RobotTrials(robot, tracker, "test", trial_s=1.0)
+    r = trials.run(np.array([1.0, 0.0, 1.0]), 0)
+    assert r.distance_cm == pytest.approx(10.0, rel=0.15)  # 0.1 m/s for 1 s
+    assert r.speed_cm_s == pytest.approx(r.distance_cm / 1.0)
+    assert not r.stopped_on_yaw
+    assert robot.calls[0] == ("set", (1.0, 0.0, 1.0)) and robot.calls[-1] == ("stop",)
+    tracker.close()
+
+
+def test_mocap_trial_stops_on_yaw_with_the_strike_rule():
+    tracker = MocapTracker(FakeMocap(speed_m_s=0.05, yaw_rate=3.0), "robot")
+    wait_pose(tracker)
+    r = RobotTrials(Recorder(), tracker, "test", trial_s=3.0).run(np.array([0.5] * 3), 0)
+    # over 1 rad after about 0.33 s, then 4 strikes at 10 Hz
+    assert r.stopped_on_yaw and 0.5 < r.duration_s < 1.2
+    tracker.close()
+
+
+def test_a_dropout_fails_the_trial_and_still_stops_the_robot():
+    tracker = MocapTracker(FakeMocap(drop_after_s=0.3), "robot", max_age_s=0.15)
+    wait_pose(tracker)
+    robot = Recorder()
+    with pytest.raises(TrialError, match="not seen for"):
+        RobotTrials(robot, tracker, "test", trial_s=2.0).run(np.array([1.0, 1.0, 1.0]), 0)
+    assert robot.calls[-1] == ("stop",)
+    tracker.close()
+
+
+def test_manual_tracker_through_scripted_answers():
+    answers = iter(["", "abc", "12.5", "y"])
+    tracker = ManualTracker(ask=lambda prompt: next(answers))
+    r = RobotTrials(Recorder(), tracker, "manual", trial_s=0.2).run(np.array([0.5] * 3), 0)
+    assert r.distance_cm == 12.5 and r.stopped_on_yaw
+    assert r.speed_cm_s == pytest.approx(12.5 / 0.2)
+    lost = ManualTracker(ask=lambda prompt: "lost")
+    with pytest.raises(TrialError, match="could not measure"):
+        RobotTrials(Recorder(), lost, "manual", trial_s=0.1).run(np.array([0.5] * 3), 0)
+
+
+def test_console_operator_keep_retry_zero():
+    answers = iter(["", "x", "r", "", "z", "", "k"])
+    said = []
+    op = ConsoleOperator(ask=lambda p: next(answers), say=said.append)
+    x = np.array([0.1, 0.2, 0.3])
+    result = TrialResult(2.0, 6.0, 3.0, False)
+    op.before_trial(0, x)
+    assert op.after_trial(0, x, result) == "retried"
+    op.before_trial(0, x)
+    assert op.after_trial(0, x, result) == "zeroed"
+    op.before_trial(1, x)
+    assert op.after_trial(1, x, result) == "kept"
+    assert "  answer k, r or z" in said
+
+
+def write(tmp_path, text):
+    p = tmp_path / "robot.toml"
+    p.write_text(text)
+    return p
+
+
+def test_configs_are_validated_with_the_bad_key_named(tmp_path):
+    with pytest.raises(ConfigError, match="kind must be one of qik, strut"):
+        load(write(tmp_path, '[robot]\nkind = "tank"\nport = "x"\n'))
+    with pytest.raises(ConfigError, match=r"\[robot\]: unknown key\(s\) baudrate"):
+        load(write(tmp_path, '[robot]\nkind = "qik"\nport = "x"\nbaudrate = 9600\n'))
+    with pytest.raises(ConfigError, match="port is missing"):
+        load(write(tmp_path, '[robot]\nkind = "qik"\n'))
+    with pytest.raises(ConfigError, match="kind imu needs a strut robot"):
+        load(write(tmp_path, '[robot]\nkind = "qik"\nport = "x"\n[tracker]\nkind = "imu"\n'))
+    with pytest.raises(ConfigError, match="rigid_body is missing"):
+        load(
+            write(
+                tmp_path,
+                '[robot]\nkind = "strut"\nport = "x"\n[tracker]\nkind = "mocap"\n'
+                'system = "vicon"\nhostname = "h"\n',
+            )
+        )
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load(write(tmp_path, "[robot\n"))
+    cfg = load(write(tmp_path, '[robot]\nkind = "qik"\nport = "x"\n'))
+    assert cfg["tracker"] == {"kind": "manual"}
+
+
+def test_drive_runs_a_gait_on_the_qik_with_manual_tracking(tmp_path):
+    fake = FakeQik()
+    try:
+        cfg = write(
+            tmp_path,
+            f'[robot]\nkind = "qik"\nport = "{fake.device_path}"\nkick_ms = 0\n'
+            '[tracker]\nkind = "manual"\n',
+        )
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "tensegrity",
+                "drive",
+                "--robot",
+                str(cfg),
+                "1",
+                "0",
+                "1",
+                "--seconds",
+                "0.3",
+            ],
+            input="9\nn\n",
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert p.returncode == 0, p.stderr
+        assert "9.00 cm in 0.30 s, 30.00 cm/s" in p.stdout
+        assert bytes([0xAA, 0, 0x08, 127]) in fake.packets
+        assert fake.packets[-3:] == [
+            bytes([0xAA, 0, 0x08, 0]),
+            bytes([0xAA, 0, 0x0C, 0]),
+            bytes([0xAA, 1, 0x08, 0]),
+        ]
+    finally:
+        fake.close()
+
+
+def test_interrupting_the_runner_mid_trial_leaves_stop_bytes_last(tmp_path):
+    fake = FakeQik()
+    try:
+        cfg = write(tmp_path, f'[robot]\nkind = "qik"\nport = "{fake.device_path}"\nkick_ms = 0\n')
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "tensegrity",
+                "drive",
+                "--robot",
+                str(cfg),
+                "1",
+                "1",
+                "1",
+                "--seconds",
+                "20",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        deadline = time.monotonic() + 30
+        while bytes([0xAA, 1, 0x08, 127]) not in fake.packets and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)  # mid-trial, while it resends the speeds
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 130, err
+        time.sleep(0.1)
+        assert fake.packets[-3:] == [
+            bytes([0xAA, 0, 0x08, 0]),
+            bytes([0xAA, 0, 0x0C, 0]),
+            bytes([0xAA, 1, 0x08, 0]),
+        ]
+        assert all(s["m0"] == 0 and s["m1"] == 0 for s in fake.devices.values())
+    finally:
+        fake.close()
+
+
+def test_imu_tracker_and_monitor_on_the_virtual_board():
+    from tensegrity.robots.strut import StrutRobot
+    from tensegrity.trackers.imu import ImuTracker
+
+    from tests.firmware.virtual import virtual_board
+
+    with virtual_board() as port:
+        url = f"socket://127.0.0.1:{port}"
+        robot = StrutRobot(url)
+        tracker = ImuTracker(robot)
+        robot.hold(0.2)
+        pose = tracker.pose()
+        assert (pose.x_cm, pose.y_cm, pose.yaw_rad) == (0.0, 0.0, 0.0)  # no IMU on it
+        robot.port.close()
+        p = subprocess.run(
+            [sys.executable, "-m", "tensegrity", "monitor", "--port", url, "--seconds", "2.5"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert p.returncode == 0, p.stderr
+        assert "board 'virtual'" in p.stdout
+        rates = [float(line.split()[0]) for line in p.stdout.splitlines()[1:]]
+        assert len(rates) >= 2 and all(40 <= r <= 70 for r in rates)  # 50 Hz telemetry
