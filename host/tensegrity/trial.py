@@ -168,6 +168,9 @@ class RobotTrials:
             else PlainYawRule(self.limit_rad)
         )
         live = self.tracker.live
+        read_errors = getattr(self.robot, "errors", None)
+        if read_errors is not None:
+            read_errors()  # reading clears it: the serial timeout fired while the operator reset
         try:
             start = self.tracker.pose() if live else None
             last = start
@@ -185,6 +188,10 @@ class RobotTrials:
             finally:
                 self.robot.stop()
             elapsed = min(time.monotonic() - t0, self.trial_s)
+            if read_errors is not None:  # the Qik's error byte, after every trial
+                errors = {d: e for d, e in read_errors().items() if e}
+                if errors:
+                    raise TrialError(f"motor controller errors during the trial: {errors}")
             if live:
                 distance = math.hypot(last.x_cm - start.x_cm, last.y_cm - start.y_cm)
             else:

@@ -51,8 +51,24 @@ class FakeQik:
         os.close(self.master)
         os.close(self.slave)
 
+    def _timeout_s(self, state) -> float | None:
+        v = state["params"].get(3, 0)
+        return 0.262 * (v & 0x0F) * 2 ** (v >> 4) if v else None
+
+    def _check_timeouts(self) -> None:
+        """The controllers' serial timeout: no command for that long stops the motors."""
+        import time
+
+        for state in self.devices.values():
+            t = self._timeout_s(state)
+            if t and time.monotonic() - state.get("last", time.monotonic()) > t:
+                if state["m0"] or state["m1"]:
+                    state["m0"] = state["m1"] = 0
+                    state["error"] |= 1 << 7
+
     def _bytes(self):
         while not self._stop:
+            self._check_timeouts()
             ready, _, _ = select.select([self.master], [], [], 0.02)
             if ready:
                 for b in os.read(self.master, 1024):
@@ -84,6 +100,9 @@ class FakeQik:
                 state["error"] |= FORMAT_ERROR
                 continue
             self.packets.append(bytes([0xAA, device, cmd, *data]))
+            import time
+
+            state["last"] = time.monotonic()
             self._apply(state, cmd, data)
 
     def _format_error_all(self) -> None:

@@ -262,3 +262,103 @@ def test_imu_tracker_and_monitor_on_the_virtual_board():
         assert "board 'virtual'" in p.stdout
         rates = [float(line.split()[0]) for line in p.stdout.splitlines()[1:]]
         assert len(rates) >= 2 and all(40 <= r <= 70 for r in rates)  # 50 Hz telemetry
+
+
+def test_a_killed_runner_is_stopped_by_the_qik_serial_timeout(tmp_path):
+    fake = FakeQik()
+    try:
+        cfg = write(
+            tmp_path,
+            f'[robot]\nkind = "qik"\nport = "{fake.device_path}"\nkick_ms = 0\ntimeout_s = 0.5\n',
+        )
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "tensegrity",
+                "drive",
+                "--robot",
+                str(cfg),
+                "1",
+                "1",
+                "1",
+                "--seconds",
+                "20",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+        )
+        deadline = time.monotonic() + 30
+        while fake.devices[1]["m0"] != 127 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        proc.kill()  # SIGKILL: no stop bytes can be sent
+        proc.wait()
+        killed = time.monotonic()
+        while fake.devices[0]["m0"] and time.monotonic() < killed + 3:
+            time.sleep(0.01)
+        assert all(s["m0"] == 0 and s["m1"] == 0 for s in fake.devices.values())
+        assert time.monotonic() - killed < 1.0  # the 0.524-s timeout set at connect
+    finally:
+        fake.close()
+
+
+def test_learn_on_hardware_asks_the_operator_and_journals_every_decision(tmp_path):
+    fake = FakeQik()
+    try:
+        cfg = write(
+            tmp_path,
+            f'[robot]\nkind = "qik"\nport = "{fake.device_path}"\nkick_ms = 0\n'
+            '[tracker]\nkind = "manual"\n[trial]\ntrial_s = 0.2\n',
+        )
+        # trial 1: measured 6 cm, retried; again 9 cm, kept; trial 2: 3 cm, zeroed
+        script = "\n6\nn\nr\n\n9\nn\nk\n\n3\ny\nz\n"
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "tensegrity",
+                "learn",
+                "--robot",
+                str(cfg),
+                "--trials",
+                "2",
+                "--seed",
+                "1",
+                "--out",
+                str(tmp_path / "run"),
+                "--no-plot",
+            ],
+            input=script,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert p.returncode == 0, p.stderr
+        import json
+
+        records = [json.loads(line) for line in (tmp_path / "run" / "trials.jsonl").open()]
+        assert [r["status"] for r in records] == ["retried", "kept", "zeroed"]
+        assert [r["distance_cm"] for r in records] == [6.0, 9.0, 3.0]
+        assert records[0]["x"] == records[1]["x"]  # a retry runs the same gait
+        assert records[2]["stopped_on_yaw"] is True
+    finally:
+        fake.close()
+
+
+def test_controller_errors_during_a_trial_fail_it():
+    class ErrRobot(Recorder):
+        def __init__(self):
+            super().__init__()
+            self.reads = 0
+
+        def errors(self):
+            self.reads += 1
+            return {0: ["serial timeout"]} if self.reads == 1 else {0: [], 1: ["frame error"]}
+
+    answers = iter(["5", "n"])
+    tracker = ManualTracker(ask=lambda prompt: next(answers))
+    robot = ErrRobot()
+    with pytest.raises(TrialError, match="frame error"):
+        RobotTrials(robot, tracker, "t", trial_s=0.1).run(np.array([0.5] * 3), 0)
+    assert robot.reads == 2 and robot.calls[-1] == ("stop",)

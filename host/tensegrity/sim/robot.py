@@ -112,6 +112,9 @@ class SimRobot:
     def stop(self) -> None:
         self.data.ctrl[:] = 0.0
 
+    def close(self) -> None:
+        self.stop()
+
     def _place(self, rng: np.random.Generator) -> None:
         """Back to the settled shape, turned to a random heading, moved and jiggled a little."""
         d, m = self.data, self.model
