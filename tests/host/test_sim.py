@@ -35,9 +35,10 @@ def test_variants_are_built_as_described():
     }
     assert m["intact"].ntendon == 24 and m["damaged"].ntendon == 23 and m["rigid"].ntendon == 0
     assert m["intact"].nu == m["rigid"].nu == 3
+    p = SimParams()
     for model in m.values():
         assert model.body_subtreemass[0] == pytest.approx(
-            6 * 0.0115 + 3 * (0.006 + 0.001), rel=1e-6
+            6 * p.strut_mass + 3 * (p.motor_mass + p.eccentric_mass_g * 1e-3), rel=1e-6
         )
     with pytest.raises(ValueError, match="unknown variant"):
         build_mjcf(SimParams(), "broken")

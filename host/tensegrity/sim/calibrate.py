@@ -60,8 +60,12 @@ class Score:
     params: dict[str, float]
 
 
-def figures(params: SimParams, seeds: int, gaits: np.ndarray = GAITS) -> dict[str, float]:
-    """The calibration figures of one parameter set (each gait run once per seed)."""
+def figures(params: SimParams, seeds: int, gaits: np.ndarray = GAITS,
+            seed_base: int = 1000) -> dict[str, float]:
+    """The calibration figures of one parameter set (each gait run once per seed).
+
+    Calibration scores seeds 1000, 1001...; validate on others (seed_base=2000).
+    """
     out: dict[str, float] = {}
     best = {}
     yaw_stops = []
@@ -69,7 +73,7 @@ def figures(params: SimParams, seeds: int, gaits: np.ndarray = GAITS) -> dict[st
         speeds = np.zeros((seeds, len(gaits)))
         amps = []
         for s in range(seeds):
-            robot = SimRobot(variant, params, seed=1000 + s)
+            robot = SimRobot(variant, params, seed=seed_base + s)
             for g, x in enumerate(gaits):
                 r = robot.trial(x, g)
                 speeds[s, g] = r.result.speed_cm_s

@@ -22,7 +22,11 @@ MOTOR_STRUTS = (0, 2, 4)
 
 @dataclass(frozen=True)
 class SimParams:
-    """Physical parameters; lengths in m, masses in kg, unless the name says otherwise."""
+    """Physical parameters; lengths in m, masses in kg, unless the name says otherwise.
+
+    The defaults of the eccentric mass, full speed, friction, contact softness and spring rest
+    length are the calibration's (docs/simulation.md); the rest are the paper's or measured.
+    """
 
     strut_length: float = 0.094
     strut_radius: float = 0.003175
@@ -30,17 +34,17 @@ class SimParams:
     spring_stiffness: float = 20.9  # N/m (0.209 N/cm, the paper's springs)
     spring_damping: float = 0.05  # N s/m
     #: rest length as a fraction of the node distance of the ideal shape (below 1: pre-stress)
-    rest_fraction: float = 0.5
+    rest_fraction: float = 0.4161
     motor_mass: float = 0.0060  # the motor's housing, on its strut
-    eccentric_mass_g: float = 1.0
+    eccentric_mass_g: float = 1.253
     eccentric_radius_mm: float = 12.0
-    full_speed_hz: float = 78.0
+    full_speed_hz: float = 130.0
     #: where the motor sits along its strut, from its centre, as a fraction of the half length
     motor_offset: float = 0.5
-    friction: float = 0.8
-    torsional_friction: float = 0.002
+    friction: float = 0.8777
+    torsional_friction: float = 0.00498
     #: contact softness: MuJoCo solref time constant (s) and damping ratio
-    contact_timeconst: float = 0.02
+    contact_timeconst: float = 0.01495
     contact_dampratio: float = 1.0
     timestep: float = 0.0005
     #: which spring the damaged variant lacks (0-23)
