@@ -213,7 +213,9 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
                 "cannot be given with it (only --trials, to extend the run)"
             )
         run = LearningRun.resume(args.resume, trials=args.trials)
-        run.operator = _operator(run.settings.robot, args.auto)
+        operator = _operator(run.settings.robot, args.auto)
+        if operator is not None:
+            run.operator = operator
         for warning in run.journal.warnings:
             print(f"tensegrity: warning: {warning}", file=sys.stderr)
         print(
