@@ -2,6 +2,8 @@
 
 import hashlib
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -16,12 +18,16 @@ HERE = Path(__file__).resolve().parent
 def pty_board(tmp_path):
     root = tmp_path / "board"
     root.mkdir()
+    # a session of its own, so that the interpreters the bridge starts go down with it
     proc = subprocess.Popen(
-        [sys.executable, str(HERE / "pty_board.py"), str(root)], stdout=subprocess.PIPE, text=True
+        [sys.executable, str(HERE / "pty_board.py"), str(root)],
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
     )
     device = proc.stdout.readline().strip()
     yield device, root
-    proc.kill()
+    os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
 
 
