@@ -435,8 +435,10 @@ def main(argv: list[str] | None = None) -> int:
         print("tensegrity: interrupted; motors stopped", file=sys.stderr)
         return 130
     except EOFError:
-        print("tensegrity: error: the operator's input closed; use --auto for unattended runs",
-              file=sys.stderr)
+        print(
+            "tensegrity: error: the operator's input closed; use --auto for unattended runs",
+            file=sys.stderr,
+        )
         return 1
     parser.error(f"unknown command {args.command!r}")
 

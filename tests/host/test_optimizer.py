@@ -101,3 +101,26 @@ def test_modern_fits_hyperparameters_once_it_has_data():
     gp = opt.model()
     assert gp.kernel.length.shape == (3,)
     assert not np.allclose(gp.kernel.length, get_profile("modern").length_scale)
+
+
+def test_marginal_likelihood_gradient_and_value():
+    from tensegrity.learn.gp import GaussianProcess, SquaredExponential
+    from tensegrity.learn.means import ConstantMean
+    from tensegrity.learn.optimizer import negative_lml
+
+    rng = np.random.default_rng(3)
+    X, y = rng.uniform(size=(12, 3)), rng.normal(size=12)
+    r = y - 0.2
+    diff2 = (X[:, None, :] - X[None, :, :]) ** 2
+    theta = np.log([0.2, 0.5, 0.9, 1.3, 0.01])
+    value, grad = negative_lml(theta, diff2, r, 1e-8)
+    gp = GaussianProcess(SquaredExponential(np.exp(theta[:3]), 1.3), ConstantMean(0.2), 0.01)
+    assert value == pytest.approx(-gp.fit(X, y).log_marginal_likelihood(), rel=1e-9)
+    h = 1e-6
+    for k in range(5):
+        e = np.zeros(5)
+        e[k] = h
+        fd = (
+            negative_lml(theta + e, diff2, r, 1e-8)[0] - negative_lml(theta - e, diff2, r, 1e-8)[0]
+        ) / (2 * h)
+        assert grad[k] == pytest.approx(fd, rel=1e-5, abs=1e-7)

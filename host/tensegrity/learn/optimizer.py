@@ -12,6 +12,7 @@ import math
 from typing import Protocol
 
 import numpy as np
+from scipy.linalg import cho_solve, cholesky
 from scipy.optimize import minimize
 
 from .acquisition import UCB, Maximiser, make_maximiser
@@ -196,23 +197,52 @@ def fit_hyperparameters(
             np.exp(theta[d + 1])
         )
 
-    def negative_lml(theta: np.ndarray) -> float:
-        kernel, noise = unpack(theta)
-        try:
-            gp = GaussianProcess(kernel, mean, noise, jitter).fit(X, y)
-        except np.linalg.LinAlgError:
-            return 1e25
-        return -gp.log_marginal_likelihood()
+    diff2 = (X[:, None, :] - X[None, :, :]) ** 2  # (n, n, d)
+
+    def objective(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        return negative_lml(theta, diff2, r, jitter)
 
     best_theta, best_value = lo, np.inf
     for length in (0.15, 0.4, 1.0):
         start = np.r_[np.full(d, np.log(length)), np.log(v0), np.log(v0 * 1e-2)]
         res = minimize(
-            negative_lml, start, method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True))
+            objective,
+            start,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=list(zip(lo, hi, strict=True)),
         )
         if res.fun < best_value:
             best_theta, best_value = res.x, float(res.fun)
     return unpack(best_theta)
+
+
+def negative_lml(
+    theta: np.ndarray, diff2: np.ndarray, r: np.ndarray, jitter: float
+) -> tuple[float, np.ndarray]:
+    """-log p(r | theta) and its gradient in theta = log(lengths..., variance, noise).
+
+    diff2 holds the squared input differences (n, n, d); the gradient is
+    -1/2 tr((alpha alpha^T - K^-1) dK/dtheta) (Rasmussen and Williams 2006, eq. 5.9).
+    """
+    n, d = len(r), diff2.shape[2]
+    lengths2 = np.exp(2 * theta[:d])
+    sf2, noise = float(np.exp(theta[d])), float(np.exp(theta[d + 1]))
+    scaled = diff2 / lengths2  # (n, n, d)
+    Kf = sf2 * np.exp(-scaled.sum(-1))
+    K = Kf + (noise + jitter) * np.eye(n)
+    try:
+        L = cholesky(K, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return 1e25, np.zeros_like(theta)
+    alpha = cho_solve((L, True), r, check_finite=False)
+    value = 0.5 * r @ alpha + np.log(np.diag(L)).sum() + 0.5 * n * np.log(2 * np.pi)
+    W = np.outer(alpha, alpha) - cho_solve((L, True), np.eye(n), check_finite=False)
+    grad = np.empty_like(theta)
+    grad[:d] = -0.5 * np.einsum("ij,ijk->k", W * Kf, 2.0 * scaled)
+    grad[d] = -0.5 * np.sum(W * Kf)
+    grad[d + 1] = -0.5 * noise * np.trace(W)
+    return float(value), grad
 
 
 def make_optimizer(

@@ -60,8 +60,9 @@ class Score:
     params: dict[str, float]
 
 
-def figures(params: SimParams, seeds: int, gaits: np.ndarray = GAITS,
-            seed_base: int = 1000) -> dict[str, float]:
+def figures(
+    params: SimParams, seeds: int, gaits: np.ndarray = GAITS, seed_base: int = 1000
+) -> dict[str, float]:
     """The calibration figures of one parameter set (each gait run once per seed).
 
     Calibration scores seeds 1000, 1001...; validate on others (seed_base=2000).
