@@ -121,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fl.add_argument("--config", type=Path, default=None, help="board config JSON to write")
     fl.add_argument("--no-check", action="store_true", help="skip the info check after reset")
+    fl.add_argument(
+        "--mpy",
+        action="store_true",
+        help="precompile the firmware with mpy-cross for the board (saves RAM)",
+    )
 
     sim = sub.add_parser("sim", help="the simulated robot: render a gait, calibrate the model")
     simsub = sim.add_subparsers(dest="sim_command", required=True, parser_class=_Parser)
@@ -418,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.config,
                 check=not args.no_check,
                 log=lambda line: print(line, file=sys.stderr),
+                mpy=args.mpy,
             )
             if info:
                 print(

@@ -36,6 +36,33 @@ def firmware_files() -> list[tuple[Path, str]]:
     return files
 
 
+#: mpy-cross architecture per board MCU
+MARCH = {"esp32": "xtensawin", "esp32s3": "xtensawin", "rp2": "armv6m", "unix": "x64"}
+
+
+def compile_mpy(files: list[tuple[Path, str]], mcu: str, out_dir: Path) -> list[tuple[Path, str]]:
+    """strut/*.py precompiled with mpy-cross for the board's architecture (less RAM at import:
+    the board does not compile them). boot.py, main.py and config.json stay as they are."""
+    march = MARCH.get(mcu)
+    if march is None:
+        raise FlashError(f"no mpy-cross architecture for MCU {mcu!r}")
+    out: list[tuple[Path, str]] = []
+    for local, remote in files:
+        if not (remote.startswith("strut/") and remote.endswith(".py")):
+            out.append((local, remote))
+            continue
+        target = out_dir / (Path(remote).stem + ".mpy")
+        p = subprocess.run(
+            [sys.executable, "-m", "mpy_cross", f"-march={march}", "-o", str(target), str(local)],
+            capture_output=True,
+            text=True,
+        )
+        if p.returncode != 0:
+            raise FlashError(f"mpy-cross failed on {remote}: {(p.stderr or p.stdout).strip()}")
+        out.append((target, remote[:-3] + ".mpy"))
+    return out
+
+
 def board_config(board: str, config_file: Path | None) -> dict[str, object]:
     from tensegrity_firmware.strut.boards import check_config
 
@@ -79,15 +106,31 @@ def flash(
     check: bool = True,
     log: Callable[[str], None] = lambda s: None,
     timeout_s: float = 120.0,
+    mpy: bool = False,
 ) -> dict[str, object]:
     """Copy, verify by sha256, reset, and check the board's info. Returns the board's info."""
+    from tensegrity_firmware.strut.boards import BOARDS
+
     cfg = board_config(board, config_file)
     files = firmware_files()
     with tempfile.TemporaryDirectory() as tmp:
+        if mpy:
+            mcu = BOARDS[cfg["board"]]["mcu"]
+            log(f"precompiling with mpy-cross for {mcu}")
+            files = compile_mpy(files, mcu, Path(tmp))
+        # the other form of each module goes, so that the board imports what was just copied
+        stale = [
+            r[:-4] + ".py" if r.endswith(".mpy") else r[:-3] + ".mpy"
+            for _, r in files
+            if r.startswith("strut/")
+        ]
         config_path = Path(tmp) / "config.json"
         config_path.write_text(json.dumps(cfg, indent=1) + "\n", encoding="utf-8")
         files.append((config_path, "config.json"))
-        args = ["exec", "import os\ntry:\n    os.mkdir('strut')\nexcept OSError:\n    pass"]
+        script = "import os\ntry:\n    os.mkdir('strut')\nexcept OSError:\n    pass\n"
+        script += f"for f in {stale!r}:\n    try:\n        os.remove(f)\n    except OSError:\n"
+        script += "        pass\n"
+        args = ["exec", script]
         for local, remote in files:
             args += ["+", "fs", "cp", str(local), f":{remote}"]
         log(f"copying {len(files)} files to {port}")

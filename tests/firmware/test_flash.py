@@ -71,3 +71,21 @@ def test_firmware_ships_in_the_package():
     files = dict((remote, local) for local, remote in firmware_files())
     assert {"main.py", "boot.py", "strut/app.py", "strut/codec.py", "strut/schema.py"} <= set(files)
     assert "strut/__init__.py" not in files
+
+
+def test_flash_precompiled_with_mpy_cross(pty_board, tmp_path):
+    device, root = pty_board
+    config = tmp_path / "cfg.json"
+    config.write_text(json.dumps({"telemetry_hz": 0}))
+    # first as source, then precompiled: the .py files must go, the .mpy ones run
+    assert (
+        cli("flash", "--port", device, "--board", "virtual", "--config", str(config)).returncode
+        == 0
+    )
+    p = cli("flash", "--port", device, "--board", "virtual", "--config", str(config), "--mpy")
+    assert p.returncode == 0, p.stderr
+    assert "firmware 0.1.0" in p.stdout
+    strut = sorted(f.name for f in (root / "strut").iterdir())
+    assert "app.mpy" in strut and "codec.mpy" in strut and "schema.mpy" in strut
+    assert not [f for f in strut if f.endswith(".py")]
+    assert (root / "main.py").exists()
