@@ -121,6 +121,15 @@ class FunctionTrials:
         pass
 
 
+def make_yaw_rule(name: str, limit_rad: float = YAW_LIMIT_RAD) -> StrikeRule | PlainYawRule:
+    """A fresh yaw rule by name: "strikes" (the authors' code) or "plain" (the paper's text)."""
+    if name == "strikes":
+        return StrikeRule(limit_rad)
+    if name == "plain":
+        return PlainYawRule(limit_rad)
+    raise ValueError(f"yaw_rule must be 'strikes' or 'plain', got {name!r}")
+
+
 class RobotTrials:
     """A real robot and a tracker: the paper's trial, timed by the clock.
 
@@ -137,8 +146,7 @@ class RobotTrials:
         trial_s: float = TRIAL_S,
         limit_rad: float = YAW_LIMIT_RAD,
     ) -> None:
-        if yaw_rule not in ("strikes", "plain"):
-            raise ValueError(f"yaw_rule must be 'strikes' or 'plain', got {yaw_rule!r}")
+        make_yaw_rule(yaw_rule, limit_rad)  # checks the name now, not at the first trial
         self.robot = robot
         self.tracker = tracker
         self.name = name
@@ -162,11 +170,7 @@ class RobotTrials:
 
         from .trackers import TrackingLost, wrap
 
-        rule = (
-            StrikeRule(self.limit_rad)
-            if self.yaw_rule == "strikes"
-            else PlainYawRule(self.limit_rad)
-        )
+        rule = make_yaw_rule(self.yaw_rule, self.limit_rad)
         live = self.tracker.live
         read_errors = getattr(self.robot, "errors", None)
         if read_errors is not None:
@@ -193,9 +197,14 @@ class RobotTrials:
                 if errors:
                     raise TrialError(f"motor controller errors during the trial: {errors}")
             if live:
-                distance = math.hypot(last.x_cm - start.x_cm, last.y_cm - start.y_cm)
-            else:
-                distance, stopped = self.tracker.final()
+                return result_from_positions(
+                    np.array([start.x_cm, start.y_cm]),
+                    np.array([last.x_cm, last.y_cm]),
+                    stopped,
+                    elapsed,
+                    self.trial_s,
+                )
+            distance, stopped = self.tracker.final()
         except TrackingLost as e:
             raise TrialError(f"tracking lost: {e}") from e
         return TrialResult(distance / self.trial_s, distance, elapsed, stopped)

@@ -22,10 +22,8 @@ class Robot(Protocol):
 def check_speeds(x: np.ndarray | list[float]) -> np.ndarray:
     """x as 3 floats in [0, 1], or a ValueError saying what was wrong."""
     arr = np.asarray(x, dtype=float)
-    if arr.shape != (3,):
-        raise ValueError(f"speeds must be 3 values, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any((arr < 0) | (arr > 1)):
-        raise ValueError(f"speeds must lie in [0, 1], got {arr.tolist()}")
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any((arr < 0) | (arr > 1)):
+        raise ValueError(f"speeds must be 3 values in [0, 1], got {np.asarray(x).tolist()}")
     return arr
 
 

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..trial import TRIAL_S, YAW_RATE_HZ, PlainYawRule, StrikeRule, TrialResult
+from ..robots import check_speeds
+from ..trial import TRIAL_S, YAW_RATE_HZ, TrialResult, make_yaw_rule
 from .model import SimParams, build_mjcf
 
 SETTLE_S = 1.5
@@ -21,13 +22,6 @@ def planar_yaw(p0: np.ndarray, p: np.ndarray) -> float:
     s = float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum())
     c = float((a * b).sum())
     return math.atan2(s, c)
-
-
-def _check_speeds(x: np.ndarray) -> np.ndarray:
-    arr = np.asarray(x, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any((arr < 0) | (arr > 1)):
-        raise ValueError(f"speeds must be 3 values in [0, 1], got {np.asarray(x).tolist()}")
-    return arr
 
 
 def _quat_mul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -69,8 +63,7 @@ class SimRobot:
         self.params = params or SimParams()
         self.seed = int(seed)
         self.noise = noise
-        if yaw_rule not in ("strikes", "plain"):
-            raise ValueError(f"yaw_rule must be 'strikes' or 'plain', got {yaw_rule!r}")
+        make_yaw_rule(yaw_rule, yaw_limit_rad)  # checks the name now, not at the first trial
         self.yaw_rule = yaw_rule
         self.yaw_limit_rad = yaw_limit_rad
         self.model = mujoco.MjModel.from_xml_string(build_mjcf(self.params, variant))
@@ -106,7 +99,7 @@ class SimRobot:
 
     def set_speeds(self, x: np.ndarray) -> None:
         """Motor commands on the paper's scale: 0 full backward, 0.5 stopped, 1 full forward."""
-        x = _check_speeds(x)
+        x = check_speeds(x)
         self.data.ctrl[:] = (2.0 * x - 1.0) * self._omega
 
     def stop(self) -> None:
@@ -147,14 +140,10 @@ class SimRobot:
 
     def trial(self, x: np.ndarray, attempt: int, duration_s: float = TRIAL_S) -> SimTrialResult:
         """The paper's trial: run x for 3 s, stop early on yaw, distance start to end / 3 s."""
-        x = _check_speeds(x)
+        x = check_speeds(x)
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(attempt,)))
         self._place(rng)
-        rule = (
-            StrikeRule(self.yaw_limit_rad)
-            if self.yaw_rule == "strikes"
-            else PlainYawRule(self.yaw_limit_rad)
-        )
+        rule = make_yaw_rule(self.yaw_rule, self.yaw_limit_rad)
         start = self.markers()
         start_xy = start[:, :2].mean(0)
         zmin, zmax = start[:, 2].copy(), start[:, 2].copy()
