@@ -104,20 +104,85 @@ def test_the_paper_profiles_are_as_they_were():
     )
 
 
-def test_the_paper_profiles_suggest_what_they_did_before_the_priors_came():
+def _paper_ucb(X_obs, y_obs, prior: bool):
+    """The paper's printed acquisition, written out from its Methods with no package code:
+    k = exp(-||x - x'||^2 / beta^2), beta = 0.15, noise 0.01, the mean the prior GP through
+    the 8 corners (0.3) and the centre (0) or the constant 0.05, UCB = mu + 0.2 sigma_t with
+    sigma_t^2 including the noise; speeds in metres per 3-s trial (0.03 per cm/s)."""
+    beta, noise, kappa = 0.15, 0.01, 0.2
+
+    def k(A, B):
+        return np.exp(-((A[:, None, :] - B[None, :, :]) ** 2).sum(-1) / beta**2)
+
+    P = np.array([[i, j, m] for i in (0, 1) for j in (0, 1) for m in (0, 1)] + [[0.5] * 3], float)
+    a_prior = np.linalg.solve(k(P, P) + 1e-8 * np.eye(9), np.r_[np.full(8, 0.3), 0.0])
+
+    def mean(X):
+        return k(X, P) @ a_prior if prior else np.full(len(X), 0.05)
+
+    y = np.asarray(y_obs) * 0.03
+    K = k(X_obs, X_obs) + (noise + 1e-8) * np.eye(len(y))
+    alpha = np.linalg.solve(K, y - mean(X_obs))
+
+    def ucb(X):
+        X = np.atleast_2d(X)
+        ks = k(X, X_obs)
+        var = 1.0 - np.einsum("ij,ji->i", ks, np.linalg.solve(K, ks.T))
+        return mean(X) + ks @ alpha + kappa * np.sqrt(np.maximum(var, 0.0) + noise)
+
+    return ucb
+
+
+def test_the_paper_profiles_are_the_paper_s_numbers():
+    # what priors and modern must not have moved: the printed settings, exactly
+    p = get_profile("paper")
+    assert (p.length_scale, p.signal_var, p.noise_var, p.kappa) == (0.15, 1.0, 0.01, 0.2)
+    assert (p.ucb_includes_noise, p.constant_mean, p.kernel, p.y_scale) == (True, 0.05, "se", 0.03)
+    assert (p.prior_corner_value, p.prior_centre_value, p.prior_noise_var) == (0.3, 0.0, 0.0)
+    assert (p.n_init_no_prior, p.n_init_prior, p.maximiser) == (10, 0, "sobol-lbfgsb")
+    assert not (p.fit_hyperparameters or p.fit_prior_weight or p.corners_first)
+    a = get_profile("authors-2018")
+    assert a.length_scale == pytest.approx(0.15 * 2**0.5, rel=1e-15)
+    assert (a.noise_var, a.prior_noise_var, a.prior_constant, a.kappa) == (0.5, 0.05, 0.05, 0.2)
+    assert (a.ucb_includes_noise, a.maximiser, a.fit_hyperparameters) == (False, "cmaes", False)
+
+
+@pytest.mark.parametrize("key", ["paper bo-prior", "paper bo"])
+def test_the_paper_profiles_suggest_as_well_as_they_did_before_the_priors_came(key):
+    """The stored suggestions were made before the priors and modern came. Replaying the same
+    data, the suggestion of today must be worth as much under the paper's acquisition (written
+    out above, independently of the package) as the stored one, and the package's acquisition
+    must be that formula.
+
+    Not pinned: the suggestion's coordinates. They come out of L-BFGS-B on a smooth acquisition
+    whose optimum can lie on a flat ridge; another BLAS or scipy moves them by ~1e-3 (seen:
+    6e-4 between numpy/scipy builds) while the value moves by ~H d^2 / 2 ~ 1e-6. The value
+    tolerance, 2e-5 model units, is 1e-4 of the acquisition's range here (about 0.2): far
+    below any difference between a good and a worse suggestion, far above what the optimiser's
+    stopping tolerance leaves."""
     from pathlib import Path
 
     stored = json.loads(
         (Path(__file__).parent / "data" / "paper_profile_suggestions.json").read_text()
-    )["suggestions"]
+    )["suggestions"][key]
     fns = {"bo-prior": corners, "bo": hartmann3}
-    for key, xs in stored.items():
-        profile, algorithm = key.split()
-        opt = make_optimizer(algorithm, get_profile(profile), 3)
-        for x_then in xs:
-            x = opt.ask()
-            np.testing.assert_allclose(x, x_then, atol=1e-6, err_msg=key)
-            opt.tell(x, float(fns[algorithm](x[None])[0]))
+    profile, algorithm = key.split()
+    opt = make_optimizer(algorithm, get_profile(profile), 3)
+    checked = 0
+    probe = np.random.default_rng(0).uniform(size=(64, 3))
+    for x_then in map(np.array, stored):
+        x = opt.ask()
+        if opt.n_observations < opt.n_init:
+            # seeded uniform draws: exact (stored to 9 decimals)
+            np.testing.assert_allclose(x, x_then, rtol=0, atol=5e-10)
+        elif opt.n_observations >= 2:
+            ucb = _paper_ucb(opt.X, opt.y, algorithm == "bo-prior")
+            # the arithmetic: exact up to rounding
+            np.testing.assert_allclose(opt.acquisition().value(probe), ucb(probe), rtol=1e-9)
+            assert ucb(x)[0] >= ucb(x_then)[0] - 2e-5, (key, x, x_then)
+            checked += 1
+        opt.tell(x_then, float(fns[algorithm](x_then[None])[0]))  # the same data as then
+    assert checked >= 3
 
 
 def map_of(fn, n=40, noise=0.5) -> PriorData:
