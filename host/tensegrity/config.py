@@ -11,6 +11,9 @@ messages that name the bad key.
     motors = [{device = 0, channel = 0, sign = 1}, {device = 0, channel = 1},
               {device = 1, channel = 0}]
 
+    # strut: port, baud, ttl_ms (the board's own stop), ack_timeout_s = 0.1 and retries = 3
+    # (how long to wait for each ack, how often to send again: more on a slow radio link)
+
     [tracker]
     kind = "mocap"                # or "imu" (strut only), "manual"
     system = "optitrack"          # mocap: a libmotioncapture kind
@@ -38,93 +41,238 @@ class ConfigError(TensegrityError, ValueError):
     pass
 
 
-ROBOT_KEYS = {
+# What each table takes: key -> (the TOML types allowed, what is expected, in words). A key
+# missing here is unknown; every check runs before anything is opened or imported.
+_STR = (str,)
+_INT = (int,)
+_NUM = (int, float)
+_TABLE = (dict,)
+
+ROBOT_SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], str]]] = {
     "qik": {
-        "kind",
-        "port",
-        "baud",
-        "timeout_s",
-        "kick_ms",
-        "kick_threshold",
-        "motors",
-        "heartbeat_s",
+        "kind": (_STR, '"qik" or "strut"'),
+        "port": (_STR, "a serial port or pyserial URL, as a string (\"/dev/ttyUSB0\")"),
+        "baud": (_INT, "an integer baud rate, 1200 to 38400 (the Qik's range)"),
+        "timeout_s": (_NUM, "a number of seconds, 0.262 to 503 (the Qik's serial timeout)"),
+        "kick_ms": (_INT, "an integer number of milliseconds, 0 to 1000"),
+        "kick_threshold": (_INT, "an integer, 0 to 127 (of full speed 127)"),
+        "motors": ((list,), "an array of 3 tables {device = 0, channel = 0, sign = 1}"),
+        "heartbeat_s": (_NUM, "a number of seconds, shorter than timeout_s"),
     },
-    "strut": {"kind", "port", "baud", "ttl_ms"},
+    "strut": {
+        "kind": (_STR, '"qik" or "strut"'),
+        "port": (_STR, "a serial port or pyserial URL, as a string (\"socket://HOST:PORT\")"),
+        "baud": (_INT, "an integer baud rate, at least 1200 (the board's USB serial: 115200)"),
+        "ttl_ms": (_INT, "an integer number of milliseconds, 0 (off) to 60000"),
+        "ack_timeout_s": (_NUM, "a number of seconds to wait for each ack, 0.01 to 10"),
+        "retries": (_INT, "an integer number of retries, 0 to 20"),
+    },
 }
-TRACKER_KEYS = {
-    "mocap": {"kind", "system", "hostname", "rigid_body", "max_age_s", "options"},
-    "imu": {"kind", "max_age_s", "calibrate_samples"},
-    "manual": {"kind"},
-    "world": {"kind", "url"},
+TRACKER_SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], str]]] = {
+    "mocap": {
+        "kind": (_STR, "a tracker kind"),
+        "system": (_STR, 'a libmotioncapture system name, as a string ("optitrack", "vicon")'),
+        "hostname": (_STR, 'the motion-capture server, as a string ("192.168.1.10")'),
+        "rigid_body": (_STR, "the rigid body's name, as a string"),
+        "max_age_s": (_NUM, "a number of seconds, > 0"),
+        "options": (_TABLE, "a table of the system's options"),
+    },
+    "imu": {
+        "kind": (_STR, "a tracker kind"),
+        "max_age_s": (_NUM, "a number of seconds, > 0"),
+        "calibrate_samples": (_INT, "an integer number of samples, 1 to 10000"),
+    },
+    "manual": {"kind": (_STR, "a tracker kind")},
+    "world": {
+        "kind": (_STR, "a tracker kind"),
+        "url": (_STR, 'the world\'s address, as a string ("tcp://HOST:PORT")'),
+    },
 }
-TRIAL_KEYS = {"yaw_rule", "trial_s"}
-OPERATOR_KEYS = {"console": {"kind"}, "world": {"kind", "url"}}
+TRIAL_SCHEMA = {
+    "yaw_rule": (_STR, '"strikes" (the authors\' code) or "plain" (the paper\'s text)'),
+    "trial_s": (_NUM, "a number of seconds, > 0 and at most 60"),
+}
+OPERATOR_SCHEMA = {
+    "console": {"kind": (_STR, '"console" or "world"')},
+    "world": {
+        "kind": (_STR, '"console" or "world"'),
+        "url": (_STR, 'the world\'s address, as a string ("tcp://HOST:PORT")'),
+    },
+}
+MOTOR_SCHEMA = {
+    "device": (_INT, "an integer Qik device id, 0 to 127"),
+    "channel": (_INT, "0 (M0) or 1 (M1)"),
+    "sign": (_INT, "1, or -1 for a motor wired the other way round"),
+}
+#: the keys each kind allows (kept for callers that list them)
+ROBOT_KEYS = {k: set(v) for k, v in ROBOT_SCHEMA.items()}
+TRACKER_KEYS = {k: set(v) for k, v in TRACKER_SCHEMA.items()}
+TRIAL_KEYS = set(TRIAL_SCHEMA)
+OPERATOR_KEYS = {k: set(v) for k, v in OPERATOR_SCHEMA.items()}
+#: ranges checked here, before any robot opens: key -> (low, high)
+RANGES = {
+    ("qik", "baud"): (1200, 38400),
+    ("qik", "timeout_s"): (0.262, 0.262 * 15 * 128),
+    ("qik", "kick_ms"): (0, 1000),
+    ("qik", "kick_threshold"): (0, 127),
+    ("qik", "heartbeat_s"): (0.001, 503),
+    ("strut", "baud"): (1200, 10_000_000),
+    ("strut", "ttl_ms"): (0, 60000),
+    ("strut", "ack_timeout_s"): (0.01, 10),
+    ("strut", "retries"): (0, 20),
+    ("tracker", "max_age_s"): (1e-3, 60),
+    ("tracker", "calibrate_samples"): (1, 10000),
+    ("trial", "trial_s"): (1e-3, 60),
+}
 
 
-def _check_keys(section: str, table: dict[str, Any], allowed: set[str]) -> None:
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise ConfigError(
-            f"[{section}]: unknown key(s) {', '.join(unknown)}; "
-            f"allowed: {', '.join(sorted(allowed))}"
-        )
+def _found(value: Any) -> str:
+    """What was found, as a TOML user reads it: its type in TOML's words, and the value."""
+    kinds = {
+        bool: "a boolean",
+        int: "an integer",
+        float: "a number",
+        str: "a string",
+        list: "an array",
+        dict: "a table",
+    }
+    kind = next((w for t, w in kinds.items() if type(value) is t), type(value).__name__)
+    shown = repr(value) if not isinstance(value, dict) else "{" + ", ".join(value) + "}"
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return f"{kind} {shown}" if kind != "a table" else f"a table of {shown}"
+
+
+class _Checker:
+    """Checks one file's tables; every message names the file, the table and the key."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = path
+
+    def fail(self, table: str, key: str | None, expected: str, value: Any = None) -> None:
+        where = f"[{table}]" + (f" {key}" if key else "")
+        found = "it is missing" if value is _MISSING else f"found {_found(value)}"
+        raise ConfigError(f"{self.path}: {where}: expected {expected}; {found}")
+
+    def table(self, name: str, value: Any) -> dict[str, Any]:
+        if not isinstance(value, dict):
+            self.fail(name, None, "a table", value)
+        return value
+
+    def keys(self, name: str, table: dict[str, Any], schema: dict[str, Any], kind=None) -> None:
+        unknown = sorted(set(table) - set(schema))
+        if unknown:
+            what = f" for kind {kind!r}" if kind else ""
+            raise ConfigError(
+                f"{self.path}: [{name}]: unknown key(s) {', '.join(unknown)}{what}; "
+                f"allowed: {', '.join(sorted(schema))}"
+            )
+        for key, value in table.items():
+            types, expected = schema[key]
+            if isinstance(value, bool) and bool not in types or not isinstance(value, types):
+                self.fail(name, key, expected, value)
+            rng = RANGES.get((kind if name == "robot" else name, key))
+            if rng is not None and not rng[0] <= value <= rng[1]:
+                self.fail(name, key, expected, value)
+
+    def kind(self, name: str, table: dict[str, Any], kinds) -> str:
+        kind = table.get("kind")
+        if not isinstance(kind, str) or kind not in kinds:
+            self.fail(
+                name, "kind", "one of " + ", ".join(f'"{k}"' for k in kinds),
+                _MISSING if "kind" not in table else table["kind"],
+            )
+        return kind
+
+    def require(self, name: str, table: dict[str, Any], key: str, schema) -> None:
+        if key not in table:
+            self.fail(name, key, schema[key][1], _MISSING)
+
+
+_MISSING = object()
 
 
 def load(path: str | Path) -> dict[str, Any]:
+    """The checked tables of a robot config; ConfigError naming the file, the table, the key,
+    what was found and what is expected, for anything else. Opens nothing."""
     try:
         data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as e:
+    except FileNotFoundError:
+        raise ConfigError(f"robot config {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"cannot read robot config {path}: {e}") from e
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path} is not valid TOML: {e}") from e
-    _check_keys("top level", data, {"robot", "tracker", "trial", "operator"})
-    robot = data.get("robot")
-    if not isinstance(robot, dict) or robot.get("kind") not in ROBOT_KEYS:
-        raise ConfigError(f"{path}: [robot] kind must be one of {', '.join(ROBOT_KEYS)}")
-    _check_keys("robot", robot, ROBOT_KEYS[robot["kind"]])
-    if not isinstance(robot.get("port"), str):
-        raise ConfigError(f"{path}: [robot] port is missing (a serial port or pyserial URL)")
-    tracker = data.get("tracker", {"kind": "manual"})
-    if tracker.get("kind") not in TRACKER_KEYS:
-        raise ConfigError(f"{path}: [tracker] kind must be one of {', '.join(TRACKER_KEYS)}")
-    _check_keys("tracker", tracker, TRACKER_KEYS[tracker["kind"]])
-    if tracker["kind"] == "imu" and robot["kind"] != "strut":
-        raise ConfigError(f"{path}: [tracker] kind imu needs a strut robot")
-    if tracker["kind"] == "mocap":
-        for key in ("system", "hostname", "rigid_body"):
-            if not isinstance(tracker.get(key), str):
-                raise ConfigError(f"{path}: [tracker] {key} is missing")
-    if tracker["kind"] == "world" and not isinstance(tracker.get("url"), str):
-        raise ConfigError(f"{path}: [tracker] url is missing (tcp://HOST:PORT of the world)")
-    trial = data.get("trial", {})
-    _check_keys("trial", trial, TRIAL_KEYS)
-    operator = data.get("operator", {"kind": "console"})
-    if operator.get("kind") not in OPERATOR_KEYS:
-        raise ConfigError(f"{path}: [operator] kind must be one of {', '.join(OPERATOR_KEYS)}")
-    _check_keys("operator", operator, OPERATOR_KEYS[operator["kind"]])
-    if operator["kind"] == "world" and not isinstance(operator.get("url"), str):
-        raise ConfigError(f"{path}: [operator] url is missing (tcp://HOST:PORT of the world)")
+    c = _Checker(path)
+    unknown = sorted(set(data) - {"robot", "tracker", "trial", "operator"})
+    if unknown:
+        raise ConfigError(
+            f"{path}: unknown table(s) or key(s) {', '.join(unknown)} at the top level; "
+            "allowed: [robot], [tracker], [trial], [operator]"
+        )
+    if "robot" not in data:
+        raise ConfigError(f"{path}: the [robot] table is missing (kind = \"strut\" or \"qik\")")
+    robot = c.table("robot", data["robot"])
+    kind = c.kind("robot", robot, ROBOT_SCHEMA)
+    c.keys("robot", robot, ROBOT_SCHEMA[kind], kind)
+    c.require("robot", robot, "port", ROBOT_SCHEMA[kind])
+    if kind == "qik" and "motors" in robot:
+        motors = robot["motors"]
+        if len(motors) != 3 or not all(isinstance(m, dict) for m in motors):
+            c.fail("robot", "motors", ROBOT_SCHEMA["qik"]["motors"][1], motors)
+        for i, m in enumerate(motors):
+            c.keys(f"robot.motors[{i}]", m, MOTOR_SCHEMA)
+            for key in ("device", "channel"):
+                c.require(f"robot.motors[{i}]", m, key, MOTOR_SCHEMA)
+            if not 0 <= m["device"] <= 127:
+                c.fail(f"robot.motors[{i}]", "device", MOTOR_SCHEMA["device"][1], m["device"])
+            if m["channel"] not in (0, 1):
+                c.fail(f"robot.motors[{i}]", "channel", MOTOR_SCHEMA["channel"][1], m["channel"])
+            if m.get("sign", 1) not in (1, -1):
+                c.fail(f"robot.motors[{i}]", "sign", MOTOR_SCHEMA["sign"][1], m["sign"])
+    tracker = c.table("tracker", data.get("tracker", {"kind": "manual"}))
+    tkind = c.kind("tracker", tracker, TRACKER_SCHEMA)
+    c.keys("tracker", tracker, TRACKER_SCHEMA[tkind], tkind)
+    if tkind == "imu" and kind != "strut":
+        raise ConfigError(
+            f"{path}: [tracker] kind: \"imu\" is the strut board's own odometry; [robot] kind "
+            f"is {kind!r}"
+        )
+    for key in {"mocap": ("system", "hostname", "rigid_body"), "world": ("url",)}.get(tkind, ()):
+        c.require("tracker", tracker, key, TRACKER_SCHEMA[tkind])
+    trial = c.table("trial", data.get("trial", {}))
+    c.keys("trial", trial, TRIAL_SCHEMA)
+    if trial.get("yaw_rule", "strikes") not in ("strikes", "plain"):
+        c.fail("trial", "yaw_rule", TRIAL_SCHEMA["yaw_rule"][1], trial["yaw_rule"])
+    operator = c.table("operator", data.get("operator", {"kind": "console"}))
+    okind = c.kind("operator", operator, OPERATOR_SCHEMA)
+    c.keys("operator", operator, OPERATOR_SCHEMA[okind], okind)
+    if okind == "world":
+        c.require("operator", operator, "url", OPERATOR_SCHEMA["world"])
     return {"robot": robot, "tracker": tracker, "trial": trial, "operator": operator}
 
 
-def open_robot(robot: dict[str, Any]):
+def open_robot(robot: dict[str, Any], path: str | Path = "the robot config"):
+    """The robot of a checked [robot] table (see load)."""
     if robot["kind"] == "qik":
         from .robots.qik import QikConfig, QikMotor, QikRobot
 
         kw = {k: v for k, v in robot.items() if k not in ("kind", "motors")}
         if "motors" in robot:
-            try:
-                kw["motors"] = tuple(QikMotor(**m) for m in robot["motors"])
-            except TypeError as e:
-                raise ConfigError(f"[robot] motors: {e}") from e
+            kw["motors"] = tuple(QikMotor(**m) for m in robot["motors"])
         try:
-            return QikRobot(QikConfig(**kw))
-        except ValueError as e:
-            raise ConfigError(f"[robot] {e}") from e
+            config = QikConfig(**kw)
+        except ValueError as e:  # what only the whole table can say (a motor used twice)
+            raise ConfigError(f"{path}: [robot] {e}") from e
+        return QikRobot(config)
     from .robots.strut import StrutRobot
 
     return StrutRobot(
-        robot["port"], baudrate=robot.get("baud", 115200), ttl_ms=robot.get("ttl_ms", 0)
+        robot["port"],
+        baudrate=robot.get("baud", 115200),
+        ttl_ms=robot.get("ttl_ms", 0),
+        ack_timeout_s=float(robot.get("ack_timeout_s", 0.1)),
+        retries=robot.get("retries", 3),
     )
 
 
@@ -167,7 +315,7 @@ def open_robot_config(path: str | Path):
     from .trial import RobotTrials
 
     cfg = load(path)
-    robot = open_robot(cfg["robot"])
+    robot = open_robot(cfg["robot"], path)
     try:
         tracker = open_tracker(cfg["tracker"], robot)
     except BaseException:

@@ -136,15 +136,15 @@ def write(tmp_path, text):
 
 
 def test_configs_are_validated_with_the_bad_key_named(tmp_path):
-    with pytest.raises(ConfigError, match="kind must be one of qik, strut"):
+    with pytest.raises(ConfigError, match=r'\[robot\] kind: expected one of "qik", "strut"'):
         load(write(tmp_path, '[robot]\nkind = "tank"\nport = "x"\n'))
     with pytest.raises(ConfigError, match=r"\[robot\]: unknown key\(s\) baudrate"):
         load(write(tmp_path, '[robot]\nkind = "qik"\nport = "x"\nbaudrate = 9600\n'))
-    with pytest.raises(ConfigError, match="port is missing"):
+    with pytest.raises(ConfigError, match="port: expected .*; it is missing"):
         load(write(tmp_path, '[robot]\nkind = "qik"\n'))
-    with pytest.raises(ConfigError, match="kind imu needs a strut robot"):
+    with pytest.raises(ConfigError, match='"imu" is the strut board\'s own odometry'):
         load(write(tmp_path, '[robot]\nkind = "qik"\nport = "x"\n[tracker]\nkind = "imu"\n'))
-    with pytest.raises(ConfigError, match="rigid_body is missing"):
+    with pytest.raises(ConfigError, match="rigid_body: expected .*; it is missing"):
         load(
             write(
                 tmp_path,
@@ -156,6 +156,59 @@ def test_configs_are_validated_with_the_bad_key_named(tmp_path):
         load(write(tmp_path, "[robot\n"))
     cfg = load(write(tmp_path, '[robot]\nkind = "qik"\nport = "x"\n'))
     assert cfg["tracker"] == {"kind": "manual"}
+
+
+QIK = '[robot]\nkind = "qik"\nport = "x"\n'
+STRUT = '[robot]\nkind = "strut"\nport = "x"\n'
+
+
+@pytest.mark.parametrize(
+    "text, table_key, found",
+    [
+        ('[robot]\nkind = "strut"\nport = 7777\n', "[robot] port", "an integer 7777"),
+        (QIK + 'baud = "fast"\n', "[robot] baud", "a string 'fast'"),
+        (QIK + 'timeout_s = "x"\n', "[robot] timeout_s", "a string 'x'"),
+        (QIK + "baud = 100\n", "[robot] baud", "an integer 100"),
+        (QIK + 'motors = "abc"\n', "[robot] motors", "a string 'abc'"),
+        (QIK + "motors = [1, 2, 3]\n", "[robot] motors", "an array [1, 2, 3]"),
+        (
+            QIK + 'motors = [{device = 0, channel = 0}, {device = 0, channel = 1}, '
+            "{device = 1, channel = 5}]\n",
+            "[robot.motors[2]] channel",
+            "an integer 5",
+        ),
+        (STRUT + 'baud = "fast"\n', "[robot] baud", "a string 'fast'"),
+        (STRUT + "ttl_ms = true\n", "[robot] ttl_ms", "a boolean True"),
+        (
+            STRUT + '[tracker]\nkind = "mocap"\nsystem = 5\nhostname = "h"\nrigid_body = "r"\n',
+            "[tracker] system",
+            "an integer 5",
+        ),
+        (STRUT + '[tracker]\nkind = "sonar"\n', "[tracker] kind", "a string 'sonar'"),
+        (STRUT + '[tracker]\nkind = "world"\n', "[tracker] url", "it is missing"),
+        (STRUT + '[trial]\ntrial_s = "3"\n', "[trial] trial_s", "a string '3'"),
+        (STRUT + '[trial]\nyaw_rule = "loose"\n', "[trial] yaw_rule", "a string 'loose'"),
+        (STRUT + "[operator]\nkind = 1\n", "[operator] kind", "an integer 1"),
+        (STRUT + "tracker = 3\n", "[robot]: unknown key(s) tracker", None),
+        ('robot = "strut"\n', "[robot]: expected a table", "a string 'strut'"),
+    ],
+)
+def test_every_config_error_names_the_file_table_key_found_and_expected(
+    tmp_path, text, table_key, found
+):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as e:
+        load(path)
+    message = str(e.value)
+    assert message.startswith(f"{path}: ") and table_key in message, message
+    assert found is None or f"found {found}" in message or found in message, message
+    assert "expected" in message or "allowed" in message, message
+
+
+def test_an_unknown_key_names_its_file(tmp_path):
+    path = write(tmp_path, QIK + "bogus = 1\n")
+    with pytest.raises(ConfigError, match=f"^{path}: \\[robot\\]: unknown key\\(s\\) bogus"):
+        load(path)
 
 
 def test_drive_runs_a_gait_on_the_qik_with_manual_tracking(tmp_path):
