@@ -609,6 +609,7 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         from .journal import read_info
 
         robot = str(read_info(args.resume).get("settings", {}).get("robot", DEFAULT_ROBOT))
+    _check_config(robot)  # a mistake in a robot file is said at once, before the heavy imports
     _import_numerics(robot)
     from .run import LearningRun, RunSettings
 
@@ -676,15 +677,26 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         progress = _Progress(s.trials, run.n_trials_done, quiet=args.quiet)
         try:
             _checkpoint()
-            run.run(on_record=progress)
-        except KeyboardInterrupt:
+            with _sigterm_interrupts():
+                run.run(on_record=progress)
+        except KeyboardInterrupt as e:
             progress.close()
             stopped = "; motors stopped" if is_hardware(robot) else ""
+            how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
             _say(
-                f"\ninterrupted{stopped}; every finished trial is saved. Resume with:\n"
+                f"\n{how}{stopped}; every finished trial is saved. Resume with:\n"
                 f"  tensegrity learn --resume {run.path}"
             )
-            return 130
+            return 143 if isinstance(e, Terminated) else 130
+        except TensegrityError as e:
+            progress.close()
+            notes = "".join(f"\n  ({note})" for note in getattr(e, "__notes__", ()))
+            _say(
+                f"tensegrity: error in trial {run.n_trials_done + 1} of {s.trials}: {e}{notes}\n"
+                f"every finished trial is saved; once that is fixed, resume with:\n"
+                f"  tensegrity learn --resume {run.path}"
+            )
+            return 1
         progress.close()
         _summary(run, args)
     finally:
@@ -785,7 +797,16 @@ def _operator(robot: str, auto: bool):
     return ConsoleOperator(ask=input, say=_say)
 
 
+def _check_config(robot: str) -> None:
+    """A robot file's every mistake, from the standard library alone (no numerics yet)."""
+    if parse_robot_spec(robot)[0] == "toml":
+        from .config import load
+
+        load(robot)
+
+
 def _cmd_drive(args: argparse.Namespace) -> int:
+    _check_config(args.robot)
     _import_numerics(args.robot)
     import numpy as np
 
@@ -1030,25 +1051,23 @@ def _cmd_experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     bar = _Bar(quiet=args.quiet)
     # SIGTERM (a scheduler's, a service manager's, kill) stops the workers too: left alone they
     # would finish their jobs, then wait for more from a parent that is gone, forever
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
-        try:
-            run.run(executor, on_progress=bar)
-        except KeyboardInterrupt:
-            _stop_workers(executor)
-            raise
-        finally:
-            executor.shutdown(wait=True, cancel_futures=True)
-            if main_thread:
-                signal.signal(signal.SIGTERM, previous)
-    except KeyboardInterrupt:
+        with _sigterm_interrupts():
+            try:
+                run.run(executor, on_progress=bar)
+            except KeyboardInterrupt:
+                _stop_workers(executor)
+                raise
+            finally:
+                executor.shutdown(wait=True, cancel_futures=True)
+    except KeyboardInterrupt as e:
         bar.close()
+        how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
         _say(
-            f"\ninterrupted; every finished trial is saved. Continue with:\n"
+            f"\n{how}; every finished trial is saved. Continue with:\n"
             f"  tensegrity experiment --resume {run.directory}"
         )
-        return 130
+        return 143 if isinstance(e, Terminated) else 130
     bar.close()
     print(f"campaign directory: {run.directory}")
     if not args.no_report:
@@ -1059,8 +1078,24 @@ def _cmd_experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     return 0
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, taken as Ctrl-C is: the motors stop, the journal is closed, exit 143."""
+
+
 def _on_sigterm(signum, frame) -> None:
-    raise KeyboardInterrupt
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_interrupts():
+    """SIGTERM raises Terminated in the main thread while the block runs."""
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
+    try:
+        yield
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _stop_workers(executor) -> None:
@@ -1274,10 +1309,11 @@ def main(argv: list[str] | None = None) -> int:
     except (TensegrityError, ValueError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
         stopped = "; motors stopped" if _hardware_command(args) else ""
-        print(f"tensegrity: interrupted{stopped}", file=sys.stderr)
-        return 130
+        how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
+        print(f"tensegrity: {how}{stopped}", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
     except EOFError:
         print(
             "tensegrity: error: the operator's input closed; use --auto for unattended runs",

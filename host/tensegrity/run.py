@@ -319,8 +319,11 @@ class LearningRun:
                         f"{failures} trials in a row failed (last: {record.error}); stopping. "
                         f"Fix the cause, then resume with --resume {self.path}"
                     )
-        except BaseException:
-            self.source.close()
+        except BaseException as e:
+            try:
+                self.source.close()
+            except Exception as e2:  # noqa: BLE001 - a board that died cannot stop: say both
+                e.add_note(f"closing the robot afterwards failed too: {e2}")
             raise
 
 

@@ -137,6 +137,15 @@ class FunctionTrials:
         pass
 
 
+def stop_on_the_way_out(robot, error: BaseException) -> None:
+    """Stop the motors after `error`; if that fails too (a board that died), the first error
+    is the one to tell, with the failed stop noted on it, not hidden behind it."""
+    try:
+        robot.stop()
+    except Exception as e:  # noqa: BLE001 - any failure here is secondary to `error`
+        error.add_note(f"stopping the motors afterwards failed too: {e}")
+
+
 def make_yaw_rule(name: str, limit_rad: float = YAW_LIMIT_RAD) -> StrikeRule | PlainYawRule:
     """A fresh yaw rule by name: "strikes" (the authors' code) or "plain" (the paper's text)."""
     if name == "strikes":
@@ -216,8 +225,10 @@ class RobotTrials:
                         if rule.update(wrap(last.yaw_rad - start.yaw_rad)):
                             stopped = True
                             break
-            finally:
-                self.robot.stop()
+            except BaseException as e:
+                stop_on_the_way_out(self.robot, e)
+                raise
+            self.robot.stop()
             elapsed = min(self._now() - t0, self.trial_s)
             if read_errors is not None:  # the Qik's error byte, after every trial
                 errors = {d: e for d, e in read_errors().items() if e}

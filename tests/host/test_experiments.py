@@ -336,7 +336,7 @@ def test_sigterm_to_a_campaign_stops_its_workers_too(tmp_path):
         assert len(children) >= 2  # the two workers (and multiprocessing's resource tracker)
         os.kill(proc.pid, signal.SIGTERM)  # the campaign's process alone, as kill would
         _, err = proc.communicate(timeout=30)
-        assert proc.returncode == 130 and f"--resume {out}" in err
+        assert proc.returncode == 143 and f"--resume {out}" in err
         deadline = time.monotonic() + 10
         alive = children
         while alive and time.monotonic() < deadline:

@@ -257,6 +257,54 @@ def test_a_host_killed_mid_trial_resumes_with_no_trial_lost_or_repeated(sim_boar
     assert [r["trial"] for r in t if r["status"] == "kept"] == [0, 1, 2, 3]
 
 
+def _learn(cfg, out, trials, *extra):
+    return subprocess.Popen(
+        [sys.executable, "-m", "tensegrity", "learn", "--robot", str(cfg), "--trials", str(trials)]
+        + ["--seed", "4", "--out", str(out), "--no-plot", "--quiet", *extra],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+
+
+def _wait_for_trials(out, n, proc, timeout_s=120):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "trials.jsonl").exists() and len(trials(out)) >= n:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{n} trial(s) not recorded in {timeout_s} s: {proc.poll()}")
+
+
+def test_a_board_that_dies_mid_learn_is_said_so_with_the_resume_command(sim_board, tmp_path):
+    cfg = robot_toml(tmp_path, sim_board)
+    out = tmp_path / "run"
+    proc = _learn(cfg, out, 30)
+    _wait_for_trials(out, 1, proc)
+    sim_board.hang()  # the firmware stops dead: no answer to anything from now on
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "stopped answering" in err and f"tensegrity learn --resume {out}" in err, err
+    assert "error in trial" in err and "still unanswered" not in err, err
+    assert "Traceback" not in err, err
+    done = trials(out)
+    assert done and [r["index"] for r in done] == list(range(len(done)))
+
+
+def test_sigterm_mid_learn_says_how_to_resume_and_exits_143(sim_board, tmp_path):
+    cfg = robot_toml(tmp_path, sim_board)
+    out = tmp_path / "run"
+    proc = _learn(cfg, out, 30)
+    _wait_for_trials(out, 1, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "terminated (SIGTERM); motors stopped" in err and f"--resume {out}" in err, err
+    time.sleep(0.4)
+    assert not any(sim_board.energised())
+
+
 def test_motion_capture_through_the_real_motioncapture_package(tmp_path):
     from tensegrity.trackers.mocap import MocapTracker, connect
 

@@ -82,6 +82,11 @@ class CommandSender:
         self._wait_s = self.ack_timeout_s if answer_within_s is None else answer_within_s
         return frame
 
+    def abandon(self) -> None:
+        """Give up the pending command (its wait was cut short by an error or Ctrl-C): a late
+        answer to it is ignored, and the next command can be sent."""
+        self.pending = None
+
     def on_message(self, msg: Message) -> str | None:
         """'acked' or 'nacked' when msg answers the pending command, else None."""
         if self.pending is None or msg.name not in ("ack", "nack"):

@@ -30,6 +30,10 @@ class ProtocolMismatch(LinkError):
     """The board speaks another protocol version, or its message table differs."""
 
 
+class BoardSilent(LinkTimeout):
+    """The board stopped answering (no ack after every retry), or its port broke."""
+
+
 class AuthError(LinkError):
     """The board takes signed commands only, and this host cannot sign them as it wants."""
 
@@ -44,6 +48,8 @@ class StrutRobot:
         ttl_ms: int = 0,
         key: bytes | None = None,
     ) -> None:
+        """`ack_timeout_s` and `retries`: how long to wait for each ack and how often to send
+        again (protocol/SPEC.md 4); a slow radio link, or a busy host, wants more."""
         """`key`: the board's signing key; None: the one this laptop holds for the board's id
         (link/keys.py), if the board asks for signed commands."""
         try:
@@ -93,21 +99,31 @@ class StrutRobot:
     ) -> list[Message]:
         """Send one command and wait for its ack; the messages seen meanwhile are returned."""
         now = time.monotonic()
-        self.port.write(self.sender.send(name, now, answer_within_s, **fields))
-        self._last_sent = now
+        frame = self.sender.send(name, now, answer_within_s, **fields)
         seen: list[Message] = []
-        while True:
-            for m in self._pump():
-                seen.append(m)
-                try:
-                    if self.sender.on_message(m) == "acked":
-                        return seen
-                except CommandRefused as e:
-                    e.seen = seen  # what came with the refusal (a refused get_info: info)
-                    raise
-            again = self.sender.poll(time.monotonic())  # LinkTimeout after the last retry
-            if again is not None:
-                self.port.write(again)
+        try:
+            self.port.write(frame)
+            self._last_sent = now
+            while True:
+                for m in self._pump():
+                    seen.append(m)
+                    try:
+                        if self.sender.on_message(m) == "acked":
+                            return seen
+                    except CommandRefused as e:
+                        e.seen = seen  # what came with the refusal (a refused get_info: info)
+                        raise
+                again = self.sender.poll(time.monotonic())  # LinkTimeout after the last retry
+                if again is not None:
+                    self.port.write(again)
+        except LinkTimeout as e:
+            raise BoardSilent(f"the board at {self.url} stopped answering: {e}") from e
+        except (serial.SerialException, OSError) as e:
+            raise BoardSilent(f"the link to the board at {self.url} broke during {name}: {e}") from e
+        finally:
+            # cut short (a broken port, Ctrl-C): the next command, stop() on the way out
+            # among them, is sent, not refused as overlapping this one
+            self.sender.abandon()
 
     def _get_info(self, tries: int = 3) -> dict[str, object]:
         """Open a session: get_info, answered by info and identity, then ack. A board with a
@@ -118,12 +134,14 @@ class StrutRobot:
         for _ in range(2 * tries + 2):
             try:
                 seen = self.command("get_info")
-            except LinkTimeout as e:
+            except BoardSilent as e:
                 # get_info is idempotent: on a noisy radio link its long answer (info and
                 # identity) can be lost several times over, so a session is worth a few rounds
                 timeouts += 1
                 if timeouts >= tries:
-                    raise LinkTimeout(f"no answer from a strut board at {self.url}: {e}") from e
+                    raise BoardSilent(
+                        f"no answer from a strut board at {self.url}: {e.__cause__ or e}"
+                    ) from e
                 continue
             except AuthRefused as e:
                 auth_tries += 1
