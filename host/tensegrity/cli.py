@@ -44,9 +44,27 @@ class _Parser(argparse.ArgumentParser):
         # one line that says what was wrong and what is allowed; exit code 2 like argparse
         self.exit(2, f"{self.prog}: error: {message}\n")
 
+    def parse_args(self, args=None, namespace=None):  # type: ignore[override]
+        # argparse takes "-inf", "-nan" or "-1e3" for an option (it knows only -1 and -.5 as
+        # numbers) and then says "V3 is required": a leading space makes them the values
+        # they are, for the value checks to judge; no option of ours looks like a number
+        args = sys.argv[1:] if args is None else list(args)
+        return super().parse_args([_number_as_value(a) for a in args], namespace)
+
+
+def _number_as_value(arg: str) -> str:
+    if arg.startswith("-") and not arg.startswith("--"):
+        try:
+            float(arg)
+        except ValueError:
+            return arg
+        return " " + arg
+    return arg
+
 
 def _int_at_least(low: int, what: str):
     def parse(text: str) -> int:
+        text = text.strip()  # " -3": see _number_as_value
         try:
             value = int(text)
         except ValueError:
@@ -58,8 +76,32 @@ def _int_at_least(low: int, what: str):
     return parse
 
 
+#: seeds are 32-bit unsigned integers (what MuJoCo, numpy's legacy seeding and a campaign's
+#: replicate seeds all take); a larger one would be taken here and refused, or folded, later
+SEED_MAX = 2**32 - 1
+
+
+def _seed(text: str) -> int:
+    text = text.strip()
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"--seed must be in 0..{SEED_MAX}, got {text}")
+    return value
+
+
+def _path(text: str) -> Path:
+    """A path option; an empty one ('') is refused, not taken as the current directory."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("a path must not be empty")
+    return Path(text)
+
+
 def _seconds(what: str, high: float):
     def parse(text: str) -> float:
+        text = text.strip()
         try:
             value = float(text)
         except ValueError:
@@ -72,6 +114,7 @@ def _seconds(what: str, high: float):
 
 
 def _unit_float(text: str) -> float:
+    text = text.strip()
     try:
         value = float(text)
     except ValueError:
@@ -138,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     learn.add_argument(
         "--seed",
-        type=_int_at_least(0, "--seed"),
+        type=_seed,
         default=None,
         help="seed of every random choice (default: a new one, recorded in run.json)",
     )
@@ -170,14 +213,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     learn.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         default=None,
         metavar="DIR",
         help="run directory to create, new or empty (default runs/DATE-ALGORITHM-seedN)",
     )
     learn.add_argument(
         "--resume",
-        type=Path,
+        type=_path,
         default=None,
         metavar="DIR",
         help="continue the run in DIR (its settings; --trials may extend it)",
@@ -224,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     drive.add_argument(
         "--seed",
-        type=_int_at_least(0, "--seed"),
+        type=_seed,
         default=0,
         help="on a simulated robot, the seed of its placement and noise (default 0)",
     )
@@ -246,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="board profile: tinypico, esp32s3, picow, virtual (default: the config's,"
         " else tinypico)",
     )
-    fl.add_argument("--config", type=Path, default=None, help="board config JSON to write")
+    fl.add_argument("--config", type=_path, default=None, help="board config JSON to write")
     fl.add_argument("--no-check", action="store_true", help="skip the info check after reset")
     fl.add_argument(
         "--mpy",
@@ -281,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("V1", "V2", "V3"),
         help="motor speeds in [0, 1]",
     )
-    render.add_argument("--out", type=Path, required=True, help="the GIF file to write")
+    render.add_argument("--out", type=_path, required=True, help="the GIF file to write")
     render.add_argument(
         "--variant",
         choices=["intact", "damaged", "rigid"],
@@ -299,13 +342,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="the real firmware on a virtual board whose world is the simulated robot",
         description="Run this package's firmware, unchanged, in the MicroPython unix port, on a "
         "strict virtual board whose motors drive the simulated robot and whose MPU-6050 reads "
-        "its IMU, in real time. Prints where to connect (the board's USB serial or TCP port), "
-        "the world's address (ground truth, placing the robot) and a robot TOML to learn with.",
+        "its IMU, in real time. Prints where to connect (the board's USB serial or TCP port) "
+        "and the world's address (ground truth, placing the robot), and writes a robot file "
+        "to learn with (--toml, default board.toml).",
     )
     sb.add_argument("--variant", choices=["intact", "damaged", "rigid"], default="intact")
     sb.add_argument(
         "--seed",
-        type=_int_at_least(0, "--seed"),
+        type=_seed,
         default=0,
         help="the simulated robot's noise and the IMU's offsets (default 0)",
     )
@@ -330,6 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--board", default="tinypico", help="the board profile the firmware runs (default tinypico)"
     )
     sb.add_argument(
+        "--toml",
+        type=_path,
+        default=Path("board.toml"),
+        metavar="FILE",
+        help="the robot file to write for tensegrity learn --robot FILE (default board.toml, "
+        "here; rewritten at each start)",
+    )
+    sb.add_argument(
         "--model",
         choices=["v1", "v2"],
         default=None,
@@ -349,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="sim:intact",
         help="the simulated robot, sim:VARIANT[@MODEL] (default sim:intact)",
     )
-    smap.add_argument("--out", type=Path, required=True, help="the map file to write (.json)")
+    smap.add_argument("--out", type=_path, required=True, help="the map file to write (.json)")
     smap.add_argument(
         "--points",
         type=_int_at_least(1, "--points"),
@@ -386,7 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     calib.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         default=Path("calibration.jsonl"),
         help="every candidate's figures, one JSON line each (default calibration.jsonl)",
     )
@@ -433,13 +485,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     exp.add_argument(
         "--out",
-        type=Path,
+        type=_path,
         default=None,
         metavar="DIR",
         help="campaign directory to create (default campaigns/DATE-NAME)",
     )
     exp.add_argument(
-        "--resume", type=Path, default=None, metavar="DIR", help="continue the campaign in DIR"
+        "--resume", type=_path, default=None, metavar="DIR", help="continue the campaign in DIR"
     )
     exp.add_argument(
         "--workers",
@@ -457,7 +509,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--no-report", action="store_true", help="skip the report at the end")
     exp.add_argument("--quiet", action="store_true", help="no progress bar")
     rep = sub.add_parser("report", help="write a campaign's figures and report (Markdown, HTML)")
-    rep.add_argument("dir", type=Path, metavar="DIR", help="the campaign directory")
+    rep.add_argument("dir", type=_path, metavar="DIR", help="the campaign directory")
 
     proto = sub.add_parser(
         "protocol",
@@ -475,7 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pcheck.add_argument(
         "--key",
-        type=Path,
+        type=_path,
         default=None,
         help="the board's key file (default: the one this laptop holds for the board's id, if "
         "it signs)",
@@ -526,12 +578,12 @@ def build_parser() -> argparse.ArgumentParser:
         dest="journal_command", required=True, parser_class=_Parser, metavar="JOURNALCOMMAND"
     )
     check = jsub.add_parser("check", help="list every problem; exit 1 if there is one")
-    check.add_argument("dir", type=Path, metavar="DIR", help="the run directory")
+    check.add_argument("dir", type=_path, metavar="DIR", help="the run directory")
     repair = jsub.add_parser(
         "repair",
         help="keep every valid trial, set bad lines aside in trials.rejected.jsonl",
     )
-    repair.add_argument("dir", type=Path, metavar="DIR", help="the run directory")
+    repair.add_argument("dir", type=_path, metavar="DIR", help="the run directory")
     return parser
 
 
@@ -654,9 +706,17 @@ def _cmd_learn(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int
         check_prior_spec(args.prior)
         out = args.out
         if out is None:
+            from .journal import new_directory
+
             stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-            out = Path("runs") / f"{stamp}-{settings.algorithm}-seed{seed}"
-        run = LearningRun.start(out, settings)
+            out = new_directory("runs", f"{stamp}-{settings.algorithm}-seed{seed}")
+        try:
+            run = LearningRun.start(out, settings)
+        except BaseException:
+            if args.out is None:
+                with contextlib.suppress(OSError):
+                    out.rmdir()  # the directory made for it, if nothing was written there
+            raise
     try:
         if args.resume is not None:
             _check_learn_options(args, robot)
@@ -893,13 +953,15 @@ def _cmd_sim_board(args: argparse.Namespace) -> int:
     )
     port = args.listen.replace("tcp://", "socket://") if args.listen else board.device
     world = f"tcp://127.0.0.1:{board.world_port}"
+    try:
+        toml = _write_board_toml(args.toml, port, world, args)
+    except BaseException:
+        board.close()
+        raise
     print(f"board: the firmware ({args.board}) on the simulated {args.variant} robot")
     print(f"connect: {port}")
     print(f"world: {world} (ground truth and placing the robot)")
-    print("a robot file for tensegrity learn --robot board.toml:")
-    print(f'  [robot]\n  kind = "strut"\n  port = "{port}"')
-    print(f'  [tracker]\n  kind = "world"  # or "imu": the board\'s odometry\n  url = "{world}"')
-    print(f'  [operator]\n  kind = "world"\n  url = "{world}"', flush=True)
+    print(f"wrote {toml}: learn with  tensegrity learn --robot {toml}", flush=True)
     try:
         board.serve()
     except KeyboardInterrupt:
@@ -907,6 +969,38 @@ def _cmd_sim_board(args: argparse.Namespace) -> int:
     finally:
         board.close()
     return 0
+
+
+BOARD_TOML_MARK = "# written by tensegrity sim board"
+
+
+def _write_board_toml(path: Path, port: str, world: str, args: argparse.Namespace) -> Path:
+    """The robot file for the board just started; one that sim board did not write is kept."""
+    if path.exists():
+        try:
+            ours = path.read_text(encoding="utf-8").startswith(BOARD_TOML_MARK)
+        except (OSError, UnicodeDecodeError):
+            ours = False
+        if not ours:
+            raise TensegrityError(
+                f"--toml {path} exists and was not written by tensegrity sim board; give "
+                "--toml another file"
+            )
+    text = (
+        f"{BOARD_TOML_MARK} ({args.variant} robot, seed {args.seed}); it is rewritten at "
+        "each start\n"
+        f'[robot]\nkind = "strut"\nport = "{port}"\n\n'
+        "# the simulator's ground truth; for the board's own odometry (IMU) instead, replace\n"
+        '# the two lines below with the one line: kind = "imu"\n'
+        f'[tracker]\nkind = "world"\nurl = "{world}"\n\n'
+        "# the simulator puts the robot back in place between trials\n"
+        f'[operator]\nkind = "world"\nurl = "{world}"\n'
+    )
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as e:
+        raise TensegrityError(f"cannot write --toml {path}: {e.strerror or e}") from None
+    return path
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
@@ -930,6 +1024,11 @@ def _cmd_sim(args: argparse.Namespace) -> int:
             + "  ".join(f"{k} {v:.3g}" for k, v in score.figures.items())
         )
 
+    if args.resume and not args.out.is_file():
+        raise TensegrityError(
+            f"--resume: there is no calibration to continue in {args.out}; without --resume "
+            "a new one starts there"
+        )
     best = calibrate_to_file(
         args.out, args.evaluations, args.seeds, on_score=log, model=args.model, resume=args.resume
     )
@@ -1037,9 +1136,12 @@ def _cmd_experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -
             campaign = campaign.with_(trials=args.trials)
         out = args.out
         if out is None:
+            from .journal import new_directory
+
             stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-            out = Path("campaigns") / f"{stamp}-{campaign.name}"
+            out = new_directory("campaigns", f"{stamp}-{campaign.name}")
         run = CampaignRun.create(campaign, out)
+    run.lock()  # another experiment on it is refused now, naming its pid, not per replicate
     c = run.campaign
     executor = dask_executor(args.scheduler) if args.scheduler else default_executor(args.workers)
     where = args.scheduler or f"{args.workers or os.cpu_count()} processes"
@@ -1069,6 +1171,7 @@ def _cmd_experiment(args: argparse.Namespace, parser: argparse.ArgumentParser) -
         )
         return 143 if isinstance(e, Terminated) else 130
     bar.close()
+    run.unlock()  # done: its report (and anyone's) may read it as finished
     print(f"campaign directory: {run.directory}")
     if not args.no_report:
         from .experiments.report import write_report
@@ -1145,6 +1248,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
     with _sigint_deferred():
         from .experiments.report import write_report
     paths = write_report(args.dir)
+    if paths["incomplete"]:
+        _say(f"tensegrity: warning: {args.dir}: {paths['incomplete']}")
     print(f"report: {paths['markdown']} and {paths['html']} (figures in {paths['directory']})")
     return 0
 

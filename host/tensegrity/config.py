@@ -51,7 +51,7 @@ _TABLE = (dict,)
 ROBOT_SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], str]]] = {
     "qik": {
         "kind": (_STR, '"qik" or "strut"'),
-        "port": (_STR, "a serial port or pyserial URL, as a string (\"/dev/ttyUSB0\")"),
+        "port": (_STR, 'a serial port or pyserial URL, as a string ("/dev/ttyUSB0")'),
         "baud": (_INT, "an integer baud rate, 1200 to 38400 (the Qik's range)"),
         "timeout_s": (_NUM, "a number of seconds, 0.262 to 503 (the Qik's serial timeout)"),
         "kick_ms": (_INT, "an integer number of milliseconds, 0 to 1000"),
@@ -61,7 +61,7 @@ ROBOT_SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], str]]] = {
     },
     "strut": {
         "kind": (_STR, '"qik" or "strut"'),
-        "port": (_STR, "a serial port or pyserial URL, as a string (\"socket://HOST:PORT\")"),
+        "port": (_STR, 'a serial port or pyserial URL, as a string ("socket://HOST:PORT")'),
         "baud": (_INT, "an integer baud rate, at least 1200 (the board's USB serial: 115200)"),
         "ttl_ms": (_INT, "an integer number of milliseconds, 0 (off) to 60000"),
         "ack_timeout_s": (_NUM, "a number of seconds to wait for each ack, 0.01 to 10"),
@@ -179,7 +179,9 @@ class _Checker:
         kind = table.get("kind")
         if not isinstance(kind, str) or kind not in kinds:
             self.fail(
-                name, "kind", "one of " + ", ".join(f'"{k}"' for k in kinds),
+                name,
+                "kind",
+                "one of " + ", ".join(f'"{k}"' for k in kinds),
                 _MISSING if "kind" not in table else table["kind"],
             )
         return kind
@@ -211,7 +213,7 @@ def load(path: str | Path) -> dict[str, Any]:
             "allowed: [robot], [tracker], [trial], [operator]"
         )
     if "robot" not in data:
-        raise ConfigError(f"{path}: the [robot] table is missing (kind = \"strut\" or \"qik\")")
+        raise ConfigError(f'{path}: the [robot] table is missing (kind = "strut" or "qik")')
     robot = c.table("robot", data["robot"])
     kind = c.kind("robot", robot, ROBOT_SCHEMA)
     c.keys("robot", robot, ROBOT_SCHEMA[kind], kind)
@@ -235,7 +237,7 @@ def load(path: str | Path) -> dict[str, Any]:
     c.keys("tracker", tracker, TRACKER_SCHEMA[tkind], tkind)
     if tkind == "imu" and kind != "strut":
         raise ConfigError(
-            f"{path}: [tracker] kind: \"imu\" is the strut board's own odometry; [robot] kind "
+            f'{path}: [tracker] kind: "imu" is the strut board\'s own odometry; [robot] kind '
             f"is {kind!r}"
         )
     for key in {"mocap": ("system", "hostname", "rigid_body"), "world": ("url",)}.get(tkind, ()):

@@ -46,6 +46,11 @@ class JournalError(TensegrityError):
 class JournalBusy(JournalError):
     """Another process holds the run directory."""
 
+    def __init__(self, message: str, holder: str = "pid unknown") -> None:
+        super().__init__(message)  # args = (message,): it pickles across a process pool
+        #: who holds it: "pid N on HOST, since ..."
+        self.holder = holder
+
 
 @dataclass(frozen=True)
 class TrialRecord:
@@ -194,7 +199,8 @@ class _Lock:
             os.close(fd)
             raise JournalBusy(
                 f"{self.path.parent} is in use by another tensegrity process ({holder}); "
-                "wait for it to finish or stop it first"
+                "wait for it to finish or stop it first",
+                holder,
             ) from None
         os.ftruncate(fd, 0)
         who = {
@@ -209,6 +215,48 @@ class _Lock:
         if self._fd is not None:
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
+
+    @staticmethod
+    def holder(directory: Path) -> str | None:
+        """Who holds DIR's lock now ("pid N on HOST, since ..."), or None if nobody does."""
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - no advisory locks (Windows)
+            return None
+        try:
+            fd = os.open(directory / LOCK_FILE, os.O_RDONLY)
+        except OSError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return _read_holder(fd)
+        finally:
+            os.close(fd)
+        return None
+
+
+DirectoryLock = _Lock
+
+
+def new_directory(parent: str | os.PathLike[str], stem: str) -> Path:
+    """A new, empty parent/stem, or parent/stem-2, -3, ... if that exists: made atomically, so
+    two processes started in the same second (the stem's time stamp) never share one."""
+    base = Path(parent)
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise JournalError(f"cannot create {base}: {e.strerror or e}") from None
+    for k in range(1, 10_000):
+        p = base / (stem if k == 1 else f"{stem}-{k}")
+        try:
+            p.mkdir()
+        except FileExistsError:
+            continue
+        except OSError as e:
+            raise JournalError(f"cannot create {p}: {e.strerror or e}") from None
+        return p
+    raise JournalError(f"{base} holds {stem} and 9,999 more like it; give --out")
 
 
 def _read_holder(fd: int) -> str:
@@ -307,6 +355,18 @@ def _read_trials(path: Path) -> _Reading:
             keep += length
             continue
         expected = len(records)
+        copy_of = next((i for i, r in enumerate(records) if r == record), None)
+        if copy_of is not None:
+            problems.append(
+                Problem(
+                    number,
+                    f"a copy of the trial of index {copy_of} (the same line twice); repair "
+                    "keeps one",
+                    True,
+                )
+            )
+            keep += length
+            continue
         if record.index != expected:
             again = record.index < expected
             why = (
@@ -453,6 +513,13 @@ def _check_new_run_dir(p: Path) -> None:
             break
     if p.is_dir():
         if (p / RUN_FILE).exists() or (p / TRIALS_FILE).exists():
+            holder = _Lock.holder(p)
+            if holder is not None:
+                raise JournalBusy(
+                    f"{p} holds a run that another tensegrity process is running ({holder}); "
+                    "give --out a new directory, or wait for it to finish",
+                    holder,
+                )
             raise JournalError(f"{p} already holds a run; resume it with --resume {p}")
         try:
             others = sorted(e.name for e in p.iterdir() if e.name not in _START_FILES)
@@ -575,6 +642,7 @@ def repair(path: str | os.PathLike[str]) -> RepairReport:
         rejected: list[dict[str, Any]] = []
         renumbered = 0
         n_data = 0
+        originals: dict[TrialRecord, int] = {}  # each line's record as written: its line
         for number, raw in lines:
             if not raw.strip():
                 continue
@@ -585,6 +653,18 @@ def repair(path: str | os.PathLike[str]) -> RepairReport:
                     {"line": number, "reason": str(e), "text": raw.decode("utf-8", "replace")}
                 )
                 continue
+            if r in originals:
+                # the same record again, to the time stamp: one measurement written twice (a
+                # copied line, a replayed write), not a second trial
+                rejected.append(
+                    {
+                        "line": number,
+                        "reason": f"a copy of line {originals[r]} (the same trial twice)",
+                        "text": raw.decode("utf-8", "replace"),
+                    }
+                )
+                continue
+            originals[r] = number
             fixed = TrialRecord(**{**asdict(r), "index": len(kept), "trial": n_data})
             renumbered += fixed != r
             kept.append(fixed)

@@ -70,10 +70,11 @@ class RunSettings:
             raise ValueError(f"trials must be an integer >= 1, got {self.trials!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
-        if (self.prior not in (None, "corners") or self.prior_from) and (
-            self.algorithm != "bo-prior"
-        ):
-            raise ValueError("a prior (--prior, --prior-from) needs --algorithm bo-prior")
+        if (self.prior is not None or self.prior_from) and self.algorithm != "bo-prior":
+            raise ValueError(
+                f"a prior (--prior, --prior-from) needs --algorithm bo-prior; {self.algorithm} "
+                "uses none"
+            )
         if self.prior is not None and self.prior_from is not None:
             raise ValueError("give --prior or --prior-from, not both")
 
@@ -196,6 +197,12 @@ class LearningRun:
                 settings = RunSettings(**journal.info["settings"])
             except (KeyError, TypeError, ValueError) as e:
                 raise JournalError(f"{path}/run.json has unusable settings: {e}") from e
+            done = sum(r.value is not None for r in journal.records)
+            if trials is not None and trials < done:
+                raise TensegrityError(
+                    f"--trials {trials}: {path} has {done} trials done already; a run can be "
+                    "extended, not shortened (its trials are in trials.jsonl)"
+                )
             if trials is not None and trials != settings.trials:
                 settings = RunSettings(**{**asdict(settings), "trials": trials})
                 # the new target is the run's from now on: a plain --resume keeps it

@@ -102,8 +102,12 @@ def test_repair_keeps_every_valid_trial_even_duplicated_indices(tmp_path):
             j.append(record(i))
     path = tmp_path / TRIALS_FILE
     lines = path.read_text().splitlines()
-    # two processes wrote trials 1 and 2 again, and a line was garbled
-    path.write_text("\n".join([*lines, lines[1], "{oops", lines[2]]) + "\n")
+    # a second process measured trials 1 and 2 again (its own speeds), and a line was garbled
+    other = [
+        TrialRecord(i, i, (0.4, 0.5, 0.6), 2.0, 6.0, 3.0, False, "kept", "u").to_json()
+        for i in (1, 2)
+    ]
+    path.write_text("\n".join([*lines, other[0], "{oops", other[1]]) + "\n")
     problems = check(tmp_path)
     assert any("index 1 again" in p for p in problems) and any("line 5" in p for p in problems)
     report = repair(tmp_path)
@@ -113,6 +117,24 @@ def test_repair_keeps_every_valid_trial_even_duplicated_indices(tmp_path):
         assert [r.trial for r in again.records] == [0, 1, 2, 3, 4]
     assert check(tmp_path) == []
     assert repair(tmp_path).backup is None  # nothing left to repair
+
+
+def test_a_line_written_twice_is_one_trial(tmp_path):
+    from tensegrity.journal import REJECTED_FILE, check, repair
+
+    with Journal.create(tmp_path, {}) as j:
+        for i in range(3):
+            j.append(record(i))
+    path = tmp_path / TRIALS_FILE
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join([lines[0], lines[1], lines[1], lines[2], lines[1]]) + "\n")
+    assert [p for p in check(tmp_path) if "a copy of the trial of index 1" in p] != []
+    report = repair(tmp_path)
+    assert (report.kept, report.rejected, report.renumbered) == (3, 2, 0)
+    with Journal.open(tmp_path) as again:
+        assert again.records == [record(i) for i in range(3)]
+    rejected = (tmp_path / REJECTED_FILE).read_text()
+    assert rejected.count("a copy of line 2 (the same trial twice)") == 2
 
 
 def test_settings_digest_ignores_only_the_trial_count():

@@ -172,7 +172,7 @@ STRUT = '[robot]\nkind = "strut"\nport = "x"\n'
         (QIK + 'motors = "abc"\n', "[robot] motors", "a string 'abc'"),
         (QIK + "motors = [1, 2, 3]\n", "[robot] motors", "an array [1, 2, 3]"),
         (
-            QIK + 'motors = [{device = 0, channel = 0}, {device = 0, channel = 1}, '
+            QIK + "motors = [{device = 0, channel = 0}, {device = 0, channel = 1}, "
             "{device = 1, channel = 5}]\n",
             "[robot.motors[2]] channel",
             "an integer 5",

@@ -404,10 +404,51 @@ class CampaignRun:
     def __init__(self, campaign: Campaign, directory: Path) -> None:
         self.campaign = campaign
         self.directory = Path(directory)
+        self._lock = None
+
+    def lock(self) -> None:
+        """Hold the campaign for this process: a second `experiment` on it is refused at once,
+        naming the process that runs it (each replicate's run is locked on its own too)."""
+        from ..journal import DirectoryLock, JournalBusy
+
+        if self._lock is not None:
+            return
+        lock = DirectoryLock(self.directory)
+        try:
+            lock.acquire()
+        except JournalBusy as e:
+            raise CampaignError(
+                f"{self.directory} is being run by another tensegrity experiment "
+                f"({e.holder}); wait for it to finish, or stop it (Ctrl-C, kill) and continue "
+                f"with --resume {self.directory}"
+            ) from None
+        self._lock = lock
+
+    def unlock(self) -> None:
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def holder(self) -> str | None:
+        """Who runs the campaign now ("pid N on HOST, since ..."), or None."""
+        from ..journal import DirectoryLock
+
+        return DirectoryLock.holder(self.directory)
+
+    def finished(self) -> tuple[int, int]:
+        """(replicates finished, replicates in all)."""
+        learn = [j for j in self.jobs() if isinstance(j, LearnJob)]
+        return sum(self.done(j) for j in learn), len(learn)
 
     @classmethod
     def create(cls, campaign: Campaign, directory: str | Path) -> CampaignRun:
         d = Path(directory)
+        for parent in [d, *d.parents]:
+            if parent.exists() and not parent.is_dir():
+                what = "is a file" if parent == d else f"is below {parent}, which is a file"
+                raise CampaignError(f"cannot create the campaign directory {d}: it {what}")
+            if parent.exists():
+                break
         if (d / CAMPAIGN_FILE).exists():
             raise CampaignError(f"{d} already holds a campaign; continue it with --resume {d}")
         if d.exists() and any(d.iterdir()):
@@ -500,7 +541,21 @@ class CampaignRun:
         """Every job not done yet, through `executor`; on_progress(done, total) as trials end.
 
         A job that fails is reported after the others have run (its journal keeps what it
-        did; the campaign continues with --resume)."""
+        did; the campaign continues with --resume). The campaign is locked meanwhile."""
+        held = self._lock is not None
+        self.lock()
+        try:
+            return self._run(executor, on_progress, poll_s)
+        finally:
+            if not held:
+                self.unlock()
+
+    def _run(
+        self,
+        executor: Executor,
+        on_progress: Callable[[int, int], None] | None,
+        poll_s: float,
+    ) -> list[dict[str, Any]]:
         jobs = self.jobs()
         for job in jobs:
             if isinstance(job, AmplitudeJob):

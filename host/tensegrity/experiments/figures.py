@@ -23,6 +23,13 @@ def _plt():
     return plt
 
 
+def _integer_ticks(ax) -> None:
+    """Trials are counted: ticks at whole numbers only (never 1.5)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))
+
+
 def colours(names: Sequence[str]) -> dict[str, str]:
     """One colour per name, in the campaign's order (matplotlib's tab10)."""
     cycle = [
@@ -50,11 +57,40 @@ def _save(fig, out: Path, stem: str) -> list[Path]:
     return paths
 
 
+#: how the paper's figures are drawn beside a box: its median, a bar from its 5th to 95th
+PAPER_STYLE = {"marker": "D", "color": "black", "ms": 5, "capsize": 3, "lw": 1.2, "zorder": 5}
+PAPER_LABEL = "paper (real robot): median, 5th-95th"
+
+
+def _paper_marks(ax, names: list[str], paper: dict[str, tuple[float, float, float]]) -> bool:
+    """The paper's (median, 5th, 95th) drawn just right of each box that has one."""
+    drawn = False
+    for i, n in enumerate(names, start=1):
+        if n in paper:
+            med, lo, hi = paper[n]
+            ax.errorbar(
+                [i + 0.33],
+                [med],
+                yerr=[[med - lo], [hi - med]],
+                fmt="D",
+                **{k: v for k, v in PAPER_STYLE.items() if k != "marker"},
+                label=None if drawn else PAPER_LABEL,
+            )
+            drawn = True
+    return drawn
+
+
 def box_plots(
-    groups: dict[str, dict[str, list[float]]], colour: dict[str, str], out: Path, stem: str
+    groups: dict[str, dict[str, list[float]]],
+    colour: dict[str, str],
+    out: Path,
+    stem: str,
+    paper: dict[str, tuple[float, float, float]] | None = None,
 ) -> list[Path]:
     """One panel per measure (e.g. best trial, re-measured); a box per condition: median line,
-    IQR box, whiskers to the last point within 1.5 IQR, points beyond them."""
+    IQR box, whiskers to the last point within 1.5 IQR, points beyond them. `paper`: the
+    paper's (median, 5th, 95th percentile) by condition, drawn beside its box where a reader
+    compares (the tables have them too)."""
     plt = _plt()
     measures = list(groups)
     fig, axes = plt.subplots(
@@ -76,6 +112,8 @@ def box_plots(
         ax.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right", fontsize=8)
         ax.set_title(measure, fontsize=9)
         ax.grid(axis="y", alpha=0.3)
+        if paper and _paper_marks(ax, names, paper):
+            ax.legend(fontsize=7, loc="upper left")
     axes[0][0].set_ylabel("speed (cm/s)")
     fig.tight_layout()
     return _save(fig, out, stem)
@@ -104,6 +142,7 @@ def learning_curves(
             ax.plot(t, med, color=colour[name], lw=2, label=name)
             ax.fill_between(t, q25, q75, color=colour[name], alpha=0.2, lw=0)
         ax.set_xlabel("trial")
+        _integer_ticks(ax)
         ax.set_title(title, fontsize=9)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="lower right")
@@ -140,7 +179,13 @@ def profiles(
     return _save(fig, out, stem)
 
 
-def amplitude(data: dict[str, list[float]], colour: dict[str, str], out: Path) -> list[Path]:
+def amplitude(
+    data: dict[str, list[float]],
+    colour: dict[str, str],
+    out: Path,
+    paper: dict[str, tuple[float, float, float]] | None = None,
+) -> list[Path]:
+    """The strut-end amplitude of random gaits, a box per robot, the paper's beside it."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(3.6, 3.4))
     names = list(data)
@@ -155,6 +200,8 @@ def amplitude(data: dict[str, list[float]], colour: dict[str, str], out: Path) -
         patch.set_facecolor(colour.get(n, "#7f7f7f"))
         patch.set_alpha(0.75)
     ax.set_xticks(range(1, len(names) + 1), names, fontsize=8)
+    if paper and _paper_marks(ax, names, paper):
+        ax.legend(fontsize=7, loc="upper right")
     ax.set_ylabel("vertical strut-end amplitude (cm)")
     ax.set_title("random gaits", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
@@ -174,6 +221,7 @@ def learning_curve_png(records, path: str | Path, title: str = "") -> Path:
     ax.plot(trials, values, "o", ms=3, color="0.6", label="trial")
     ax.step(trials, curve, where="post", color="C0", lw=2, label="best so far")
     ax.set_xlabel("trial")
+    _integer_ticks(ax)
     ax.set_ylabel("speed (cm/s)")
     if title:
         ax.set_title(title, fontsize=9)

@@ -46,18 +46,32 @@ class ConditionData:
 
 def collect(run: CampaignRun) -> dict[str, ConditionData]:
     """Every finished replicate's summary and trials, by condition."""
-    from ..journal import Journal
+    from ..journal import read_records
 
     data = {c.name: ConditionData(c) for c in run.campaign.conditions}
     for cond, rep, summary in iter_summaries(run):
         d = data[cond.name]
         d.summaries.append(summary)
-        with Journal.open(run.run_dir(cond, rep)) as j:
-            for r in j.records:
-                if r.value is not None:
-                    d.X.append(list(r.x))
-                    d.y.append(r.value)
+        # read, not taken: a worker of a live campaign may still hold a run it just finished
+        for r in read_records(run.run_dir(cond, rep)):
+            if r.value is not None:
+                d.X.append(list(r.x))
+                d.y.append(r.value)
     return data
+
+
+def incompleteness(run: CampaignRun) -> str | None:
+    """What a report of this campaign lacks, in a sentence, or None if it lacks nothing."""
+    finished, total = run.finished()
+    holder = run.holder()
+    if finished == total and holder is None:
+        return None
+    text = f"incomplete: {finished} of {total} replicates finished"
+    if holder is not None:
+        text += f"; the campaign is still running ({holder})"
+    else:
+        text += f"; continue it with tensegrity experiment --resume {run.directory}"
+    return text + ". The tables and figures cover the finished replicates only"
 
 
 def amplitudes(run: CampaignRun) -> dict[str, list[float]]:
@@ -163,7 +177,10 @@ def write_report(directory: str | Path) -> dict[str, Path]:
         for m, k in MEASURES.items()
         if k != "estimate_cm_s"
     }
-    images.append(("Speed after the last trial", figures.box_plots(box, colour, out, "speed")[0]))
+    paper = {n: data[n].condition.paper for n in names if data[n].condition.paper}
+    images.append(
+        ("Speed after the last trial", figures.box_plots(box, colour, out, "speed", paper)[0])
+    )
     by_robot: dict[str, dict[str, list[list[float]]]] = {}
     by_algorithm: dict[str, dict[str, list[list[float]]]] = {}
     for n in names:
@@ -211,9 +228,14 @@ def write_report(directory: str | Path) -> dict[str, Path]:
     )
     amp = amplitudes(run)
     if amp:
-        images.append(("Strut-end amplitude", figures.amplitude(amp, {}, out)[0]))
+        images.append(
+            ("Strut-end amplitude", figures.amplitude(amp, {}, out, c.amplitude_paper)[0])
+        )
 
     md = [f"# Campaign {c.name}", ""]
+    missing = incompleteness(run)
+    if missing:
+        md += [f"**{missing[0].upper()}{missing[1:]}.**", ""]
     md += [
         f"{c.replicates} replicates of {c.trials} trials per condition, campaign seed "
         f"{c.seed}; each replicate's recommended gait re-run {c.remeasure} times on fresh "
@@ -295,7 +317,12 @@ def write_report(directory: str | Path) -> dict[str, Path]:
         md += [f"## {title}", "", f"![{title}]({path.name})", ""]
     (out / "report.md").write_text("\n".join(md), encoding="utf-8")
     (out / "report.html").write_text(_html(md, images), encoding="utf-8")
-    return {"markdown": out / "report.md", "html": out / "report.html", "directory": out}
+    return {
+        "markdown": out / "report.md",
+        "html": out / "report.html",
+        "directory": out,
+        "incomplete": missing,
+    }
 
 
 def _html(md: list[str], images: list[tuple[str, Path]]) -> str:

@@ -119,7 +119,9 @@ class StrutRobot:
         except LinkTimeout as e:
             raise BoardSilent(f"the board at {self.url} stopped answering: {e}") from e
         except (serial.SerialException, OSError) as e:
-            raise BoardSilent(f"the link to the board at {self.url} broke during {name}: {e}") from e
+            raise BoardSilent(
+                f"the link to the board at {self.url} broke during {name}: {e}"
+            ) from e
         finally:
             # cut short (a broken port, Ctrl-C): the next command, stop() on the way out
             # among them, is sent, not refused as overlapping this one
