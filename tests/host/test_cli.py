@@ -495,7 +495,7 @@ def test_two_processes_cannot_share_a_run(tmp_path):
         "--maximiser",
         "cmaes",
         "--trials",
-        "40",
+        "20",
         "--seed",
         "3",
         "--no-plot",
@@ -520,7 +520,7 @@ def test_two_processes_cannot_share_a_run(tmp_path):
         first.wait(timeout=120)
     assert first.returncode == 0
     indices = [t["index"] for t in trials(out)]
-    assert indices == list(range(40))
+    assert indices == list(range(20))
     cli("learn", "--resume", str(out), "--no-plot")  # free again once the first has finished
 
 

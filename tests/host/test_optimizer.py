@@ -21,7 +21,8 @@ def run(opt, n, discard_every=0):
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
 @pytest.mark.parametrize("profile", ["paper", "authors-2018", "modern"])
 def test_same_seed_same_suggestions_bit_for_bit(algorithm, profile):
-    n = 14
+    # past bo's 10 random starts; bo-prior models from its first suggestion on
+    n = 13 if algorithm == "bo" else 8
     a = run(make_optimizer(algorithm, get_profile(profile), seed=5), n)
     b = run(make_optimizer(algorithm, get_profile(profile), seed=5), n, discard_every=4)
     assert a.tobytes() == b.tobytes()
