@@ -173,8 +173,9 @@ def odometry(gaits: int) -> None:
 
 def learning(runs: int, trials: int = 30) -> None:
     from tensegrity.learn import get_profile, make_optimizer, recommend
+    from tensegrity.rigs import SimTrials
     from tensegrity.robots.sim import SimDriver
-    from tensegrity.sim.robot import SimRobot, SimTrials
+    from tensegrity.sim.robot import SimRobot
     from tensegrity.trackers.sim import SimTracker
     from tensegrity.trial import RobotTrials
 

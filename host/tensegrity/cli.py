@@ -845,7 +845,7 @@ def _operator(robot: str, auto: bool):
     for a real robot unless --auto; simulated trials need none."""
     if not is_hardware(robot):
         return None
-    from .config import open_operator
+    from .rigs import open_operator
 
     configured = open_operator(robot)
     if configured is not None:
@@ -871,7 +871,8 @@ def _cmd_drive(args: argparse.Namespace) -> int:
     import numpy as np
 
     x = np.array([args.v1, args.v2, args.v3])
-    from .trial import RobotTrials, open_trials
+    from .rigs import open_trials
+    from .trial import RobotTrials
 
     source = open_trials(args.robot, args.seed)  # the same trial code for every robot
     if isinstance(source, RobotTrials):

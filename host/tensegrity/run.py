@@ -21,8 +21,9 @@ from . import TensegrityError, __version__
 from .journal import Journal, JournalError, TrialRecord
 from .learn import ALGORITHMS, MAXIMISER_NAMES, get_profile, make_optimizer
 from .learn.optimizer import BayesOpt, RandomSearch, Recommendation, recommend
+from .rigs import open_trials
 from .robots import parse_robot_spec
-from .trial import TrialError, TrialResult, TrialSource, open_trials
+from .trial import TrialError, TrialResult, TrialSource
 
 PRIOR_FILE = "prior.json"
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import TensegrityError
 from .learn.functions import get_function
-from .robots import DEFAULT_ROBOT, ROBOTS, parse_robot_spec
+from .robots import DEFAULT_ROBOT, ROBOTS
 
 __all__ = [
     "DEFAULT_ROBOT",
@@ -30,7 +30,6 @@ __all__ = [
     "TrialResult",
     "TrialSource",
     "make_yaw_rule",
-    "open_trials",
     "result_from_positions",
 ]
 
@@ -252,21 +251,3 @@ class RobotTrials:
             self.robot.close()
         finally:
             self.tracker.close()
-
-
-def open_trials(spec: str, seed: int, model: str | None = None) -> TrialSource:
-    """A trial source from a robot spec: sim[:intact|damaged|rigid][@MODEL], function:NAME,
-    FILE.toml. `model` is the simulator model when the spec names none (default: the current
-    default model)."""
-    kind, arg = parse_robot_spec(spec)
-    if kind == "toml":
-        from .config import open_robot_config
-
-        return open_robot_config(arg)
-    if kind == "function":
-        return FunctionTrials(arg)
-    from .robots import sim_variant
-    from .sim.robot import SimTrials
-
-    variant, named = sim_variant(arg)
-    return SimTrials(variant, seed, model=named or model)

@@ -97,7 +97,7 @@ def test_damaged_and_rigid_differ_from_intact(intact):
 
 def test_the_trial_through_robot_trials_is_the_fast_path_trial():
     # one trial definition: the simulated robot as a robot and a tracker behind RobotTrials
-    from tensegrity.sim.robot import SimTrials
+    from tensegrity.rigs import SimTrials
 
     for model_params in (None, SimParams()):
         source = SimTrials("intact", 11, params=model_params)

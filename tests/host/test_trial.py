@@ -1,12 +1,12 @@
 import numpy as np
 import pytest
+from tensegrity.rigs import open_trials
 from tensegrity.trial import (
     FunctionTrials,
     PlainYawRule,
     StrikeRule,
     TrialError,
     TrialResult,
-    open_trials,
     result_from_positions,
 )
 

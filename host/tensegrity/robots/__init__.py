@@ -10,8 +10,9 @@ from typing import TYPE_CHECKING, Protocol
 if TYPE_CHECKING:
     import numpy as np
 
+from ..sim import VARIANTS as SIM_VARIANTS
+
 DEFAULT_ROBOT = "sim:intact"
-SIM_VARIANTS = ("intact", "damaged", "rigid")
 FUNCTIONS = ("corners", "hartmann3", "branin", "ackley3", "rosenbrock3", "levy3", "far")
 ROBOTS = (
     *(f"sim:{v}" for v in SIM_VARIANTS),

@@ -10,6 +10,10 @@ import os
 import sys
 from types import ModuleType
 
+#: the robots the simulator builds: the paper's intact robot, one with a spring removed, and the
+#: rigid replica (its springs replaced by rods)
+VARIANTS = ("intact", "damaged", "rigid")
+
 #: why MuJoCo could not be imported with the MUJOCO_GL the user set, if it could not
 GL_IMPORT_ERROR: str | None = None
 

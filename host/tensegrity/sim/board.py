@@ -93,7 +93,7 @@ class SimBoard(VirtualBoard):
         return acc / G, np.degrees(gyro)
 
     def pose(self) -> dict[str, float]:
-        from .robot import planar_yaw
+        from .geometry import planar_yaw
 
         self.advance()
         with self.sim_lock:

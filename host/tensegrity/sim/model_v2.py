@@ -26,7 +26,8 @@ from dataclasses import asdict, dataclass, fields, replace
 
 import numpy as np
 
-from .model import MOTOR_STRUTS, VARIANTS, _fmt, _quat_z_to, resting_nodes, springs
+from . import VARIANTS
+from .geometry import MOTOR_STRUTS, fmt, quat_z_to, resting_nodes, springs
 
 MODEL = "v2"
 
@@ -152,13 +153,13 @@ def build_mjcf_v2(
         if pose is None:
             a, b = ends[2 * k], ends[2 * k + 1]
             centre = (a + b) / 2 + np.array([0, 0, lift])
-            quat = _quat_z_to(b - a)
+            quat = quat_z_to(b - a)
             lines = [
-                f'<body name="strut{k}" pos="{_fmt(centre)}" quat="{_fmt(quat)}">',
+                f'<body name="strut{k}" pos="{fmt(centre)}" quat="{fmt(quat)}">',
                 f'<freejoint name="free{k}"/>',
             ]
         else:
-            lines = [f'<body name="strut{k}" pos="{_fmt(pose[:3])}" quat="{_fmt(pose[3:])}">']
+            lines = [f'<body name="strut{k}" pos="{fmt(pose[:3])}" quat="{fmt(pose[3:])}">']
         lines.append(
             f'<geom name="strut{k}" type="capsule" size="{p.strut_radius:.6g} '
             f'{half - p.foot_radius:.6g}" mass="{p.strut_mass:.6g}" contype="1" '

@@ -1,4 +1,5 @@
-"""The simulated robot: MuJoCo stepping, the 3-s trial, IMU readings and strut-end markers."""
+"""The simulated robot: MuJoCo stepping, the fast 3-s trial, IMU readings and strut-end
+markers. Driven like hardware (robots.sim, trackers.sim), it is opened by rigs.open_trials."""
 
 from __future__ import annotations
 
@@ -11,14 +12,14 @@ from ..robots import check_speeds
 from ..trial import (
     TRIAL_S,
     YAW_RATE_HZ,
-    RobotTrials,
     TrialResult,
     make_yaw_rule,
     result_from_positions,
 )
+from .geometry import planar_yaw
 from .model import SimParams, build_mjcf
 
-__all__ = ["SimRobot", "SimTrials", "SimTrialResult", "loaded_poses", "model_xml", "record"]
+__all__ = ["SimRobot", "SimTrialResult", "loaded_poses", "model_xml", "planar_yaw", "record"]
 
 
 def model_xml(params, variant: str) -> str:
@@ -56,15 +57,6 @@ def loaded_poses(params) -> np.ndarray:
 
 SETTLE_S = 1.5
 RESETTLE_S = 0.3
-
-
-def planar_yaw(p0: np.ndarray, p: np.ndarray) -> float:
-    """The rotation about z that best maps points p0 onto p (both centred), in rad (2-D Kabsch)."""
-    a = p0[:, :2] - p0[:, :2].mean(0)
-    b = p[:, :2] - p[:, :2].mean(0)
-    s = float((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum())
-    c = float((a * b).sum())
-    return math.atan2(s, c)
 
 
 def _quat_mul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -292,34 +284,3 @@ def record(
     finally:
         robot.stop()
     return {"t": t, "accel": acc, "gyro": gyro, "markers": markers}
-
-
-class SimTrials(RobotTrials):
-    """The simulator as a trial source: the simulated robot (robots.sim.SimDriver) and its
-    ground truth (trackers.sim.SimTracker) through the same trial code as the hardware."""
-
-    def __init__(
-        self,
-        variant: str,
-        seed: int,
-        params=None,
-        yaw_rule: str = "strikes",
-        model: str | None = None,
-    ) -> None:
-        from ..robots.sim import SimDriver
-        from ..trackers.sim import SimTracker
-        from .models import DEFAULT_MODEL, default_params
-
-        if params is None:
-            params = default_params(model or DEFAULT_MODEL)
-        self.sim = SimRobot(variant, params, seed, yaw_rule)
-        driver = SimDriver(self.sim)
-        super().__init__(driver, SimTracker(driver), f"sim:{variant}", yaw_rule)
-
-    def describe(self) -> dict[str, object]:
-        """What the results depend on, for run.json: the model, the variant, every parameter."""
-        return {
-            "model": getattr(self.sim.params, "model", "v1"),
-            "variant": self.sim.variant,
-            "params": self.sim.params.to_dict(),
-        }

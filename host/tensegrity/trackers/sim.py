@@ -14,7 +14,7 @@ class SimTracker:
         self.driver = driver  # robots.sim.SimDriver
 
     def pose(self) -> Pose:
-        from ..sim.robot import planar_yaw
+        from ..sim.geometry import planar_yaw
 
         ref = self.driver.reference
         if ref is None:
