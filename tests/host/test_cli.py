@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
-from tensegrity.cli import main
+from tensegrity.cli.main import main
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
@@ -288,7 +288,7 @@ def _commands(parser, prefix=()):
 
 
 def test_help_of_every_command_and_subcommand():
-    from tensegrity.cli import build_parser
+    from tensegrity.cli.main import build_parser
 
     paths = list(_commands(build_parser()))
     assert ("drive",) in paths and ("sim", "render") in paths and ("journal", "repair") in paths
@@ -303,7 +303,7 @@ def test_help_of_every_command_and_subcommand():
 def test_help_and_version_import_no_numerical_library():
     # what makes --help slow is importing numpy, scipy, mujoco or matplotlib at start
     code = (
-        "import sys\nfrom tensegrity.cli import main\n"
+        "import sys\nfrom tensegrity.cli.main import main\n"
         "for a in (['--help'], ['--version'], ['learn', '--help']):\n"
         "    try:\n        main(a)\n    except SystemExit:\n        pass\n"
         "libs = ('numpy', 'scipy', 'mujoco', 'matplotlib')\n"

@@ -1,0 +1,67 @@
+"""tensegrity protocol check: a live board's protocol against protocol/SPEC.md."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .. import TensegrityError
+from .args import Parser, int_at_least, path_arg
+
+
+def add_parser(sub) -> None:
+    proto = sub.add_parser(
+        "protocol",
+        help="test a board's protocol against protocol/SPEC.md",
+        description="Property tests (hypothesis) of a live board, any implementation, at a "
+        "pyserial URL: one line per rule, the smallest failing frame for a rule that fails. "
+        "Motors run at most at 0.2 of full speed and are stopped at the end.",
+    )
+    psub = proto.add_subparsers(
+        dest="protocol_command", required=True, parser_class=Parser, metavar="PROTOCOLCOMMAND"
+    )
+    pcheck = psub.add_parser("check", help="check a board at a URL against SPEC.md")
+    pcheck.add_argument(
+        "--port", required=True, help="the board's pyserial URL (/dev/ttyUSB0, socket://...)"
+    )
+    pcheck.add_argument(
+        "--key",
+        type=path_arg,
+        default=None,
+        help="the board's key file (default: the one this laptop holds for the board's id, if "
+        "it signs)",
+    )
+    pcheck.add_argument(
+        "--examples",
+        type=int_at_least(1, "--examples"),
+        default=25,
+        help="generated cases per property rule (default 25)",
+    )
+    pcheck.add_argument("--baud", type=int_at_least(1200, "--baud"), default=115200)
+    proto.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    try:
+        import hypothesis  # noqa: F401
+    except ImportError:
+        print(
+            "tensegrity: error: protocol check needs hypothesis: pip install hypothesis",
+            file=sys.stderr,
+        )
+        return 1
+    import serial
+
+    from ..link import keys
+    from ..link.conformance import check
+
+    key = None if args.key is None else keys.read_key(args.key)
+    failed = 0
+    try:
+        for result in check(args.port, key, args.examples, args.baud):
+            print(result.line(), flush=True)
+            failed += not result.passed
+    except serial.SerialException as e:
+        raise TensegrityError(f"cannot talk to {args.port}: {e}") from e
+    print(f"{'all rules passed' if not failed else f'{failed} rule(s) failed'}; motors stopped")
+    return 1 if failed else 0
