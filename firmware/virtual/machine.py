@@ -13,7 +13,7 @@
 # - I2C transfers are served by the world's devices (an MPU-6050); no device: OSError(ENODEV).
 # - reset() is a hard reset: the world powers the board down and up again.
 #
-# The world is the process that plays the board's surroundings (host/tensegrity/vboard.py): a
+# The world is the process that plays the board's surroundings (host/tensegrity/vboard/): a
 # UNIX socket at $VBOARD_WORLD, one text line per event or request.
 
 import os

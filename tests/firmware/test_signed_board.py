@@ -13,7 +13,8 @@ from tensegrity.robots.strut import AuthError, StrutRobot
 
 from tests.firmware.test_flash import cli, vboard  # noqa: F401 - the fixture
 
-#: the virtual board's machine.unique_id() (vboard.py), as info gives it: little-endian
+#: the virtual board's machine.unique_id() (firmware/virtual/machine.py), as info gives it:
+#: little-endian
 BOARD_ID = int.from_bytes(b"\x00\x00\x00\x00\x00\x00\x00\x2a", "little")
 
 
