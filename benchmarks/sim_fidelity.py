@@ -151,7 +151,7 @@ def physics(model: str, seeds: int) -> None:
 
 
 def story(directory: Path) -> None:
-    from tensegrity.experiments.campaign import CampaignRun, iter_summaries
+    from tensegrity.experiments.runner import CampaignRun, iter_summaries
     from tensegrity.experiments.stats import mann_whitney
 
     run = CampaignRun.open(directory)

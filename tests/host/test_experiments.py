@@ -15,14 +15,15 @@ import numpy as np
 import pytest
 from tensegrity.experiments.campaign import (
     CampaignError,
-    CampaignRun,
-    default_executor,
     load_campaign,
     parse_campaign,
     replicate_seed,
 )
 from tensegrity.experiments.report import collect, write_report
+from tensegrity.experiments.runner import CampaignRun, default_executor
 from tensegrity.experiments.stats import mann_whitney, performance_profile, stars, summarise
+
+from tests.timing import scaled
 
 SMALL = """
 name = "small"
@@ -335,9 +336,9 @@ def test_sigterm_to_a_campaign_stops_its_workers_too(tmp_path):
         children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
         assert len(children) >= 2  # the two workers (and multiprocessing's resource tracker)
         os.kill(proc.pid, signal.SIGTERM)  # the campaign's process alone, as kill would
-        _, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=scaled(30))
         assert proc.returncode == 143 and f"--resume {out}" in err
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + scaled(10)
         alive = children
         while alive and time.monotonic() < deadline:
             alive = [c for c in alive if _running(c)]

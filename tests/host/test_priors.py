@@ -287,12 +287,8 @@ def test_learn_with_a_map_and_from_an_earlier_run_and_resume_without_them(tmp_pa
 
 
 def test_a_campaign_condition_learns_from_another_conditions_run(tmp_path):
-    from tensegrity.experiments.campaign import (
-        CampaignError,
-        CampaignRun,
-        default_executor,
-        parse_campaign,
-    )
+    from tensegrity.experiments.campaign import CampaignError, parse_campaign
+    from tensegrity.experiments.runner import CampaignRun, default_executor
 
     data = {
         "name": "resilience",

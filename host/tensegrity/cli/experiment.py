@@ -71,12 +71,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     import datetime as _dt
 
     with sigint_deferred():
-        from ..experiments.campaign import (
-            CampaignRun,
-            dask_executor,
-            default_executor,
-            load_campaign,
-        )
+        from ..experiments.campaign import load_campaign
+        from ..experiments.runner import CampaignRun, dask_executor, default_executor
     if args.resume is not None:
         given = [f"--{n}" for n in ("replicates", "trials", "out") if getattr(args, n) is not None]
         if args.campaign is not None or given:

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from . import figures
-from .campaign import CampaignRun, Condition, iter_summaries
+from .campaign import Condition
+from .runner import CampaignRun, iter_summaries
 from .stats import Summary, Test, mann_whitney, summarise
 
 PAPER_RATIOS = {
