@@ -87,3 +87,14 @@ def test_no_import_circle_among_the_package_s_modules():
     known = modules()
     graph = {m: imports(m, p, known) for m, p in known.items()}
     assert cycles(graph) == []
+
+
+def test_no_module_is_a_hall():
+    long = {}
+    for name, path in modules().items():
+        text = path.read_text(encoding="utf-8")
+        n = text.count("\n")
+        doc = ast.get_docstring(ast.parse(text)) or ""
+        if n > MAX_LINES and WHOLE not in " ".join(doc.split()):
+            long[name] = n
+    assert long == {}, f"over {MAX_LINES} lines without saying why they {WHOLE}: {long}"

@@ -6,6 +6,10 @@ run against the board; a rule that fails is reported with the smallest frame hyp
 its failure to. Motors are driven at most at GENTLE of full speed, and stopped at the end.
 
 Needs hypothesis (pip install hypothesis, or the package's `conformance` extra).
+
+One idea, and it reads better whole: the rules of SPEC.md in the spec's order, each a property,
+sharing one session with the board and the helpers that frame, send and wait; split, a rule
+would sit away from the helpers it is written in.
 """
 
 from __future__ import annotations
