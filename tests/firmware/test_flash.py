@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 from tensegrity.flash import FlashError, board_config, firmware_files
 
+from tests.timing import scaled
+
 
 @pytest.fixture
 def vboard(tmp_path):
@@ -251,7 +253,7 @@ def test_flash_over_usb_while_a_host_drives_it_over_wifi(vboard, tmp_path):
     wifi = {"link": "tcp", "tcp_port": port, "tcp_host": "127.0.0.1", "wifi_ssid": "lab"}
     make_root(root, "tinypico", **wifi)
     device, _ = start("tinypico")
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + scaled(10)
     while time.monotonic() < deadline:
         try:
             robot = StrutRobot(f"socket://127.0.0.1:{port}")

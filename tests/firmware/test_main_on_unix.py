@@ -7,13 +7,14 @@ from tensegrity.link.codec import StreamDecoder, encode
 from tensegrity.vboard import VirtualBoard
 
 from tests.firmware.virtual import make_root
+from tests.timing import scaled
 
 
 def read_messages(port, dec, n, timeout_s=5.0):
     import time
 
     msgs = []
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while len(msgs) < n and time.monotonic() < deadline:
         msgs += dec.feed(port.read(4096))
     return msgs
@@ -47,7 +48,7 @@ def test_bad_config_is_refused_with_the_key_named(tmp_path):
     import time
 
     with VirtualBoard(root) as board:
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + scaled(10)
         while b">>>" not in board.console and time.monotonic() < deadline:
             time.sleep(0.05)
         text = board.console.decode(errors="replace")

@@ -13,12 +13,13 @@ from tensegrity.vboard import PWRON, SOFT, WDT, VirtualBoard
 from tensegrity_protocol import schema
 
 from tests.firmware.virtual import make_root, virtual_board
+from tests.timing import scaled
 
 PROFILES = ("tinypico", "esp32s3", "picow", "virtual")
 
 
 def wait(cond, timeout_s=10.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while time.monotonic() < deadline:
         if cond():
             return

@@ -7,6 +7,7 @@ import pytest
 from tensegrity.link.codec import StreamDecoder, encode, encode_packet
 
 from tests.firmware.virtual import virtual_board
+from tests.timing import scaled
 
 
 @pytest.fixture
@@ -21,7 +22,7 @@ def board():
 def read_until(sock, dec, want, timeout_s=3.0):
     """Messages until one satisfies want(msg), or the deadline passes."""
     got = []
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while time.monotonic() < deadline:
         try:
             data = sock.recv(4096)

@@ -12,6 +12,8 @@ from pathlib import Path
 from tensegrity.flash import board_config
 from tensegrity.vboard import VirtualBoard, install_firmware
 
+from tests.timing import scaled
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -30,7 +32,7 @@ def make_root(root: Path, board: str = "virtual", **config) -> Path:
 
 
 def wait_for_tcp(port: int, board: VirtualBoard, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while time.monotonic() < deadline:
         try:
             socket.create_connection(("127.0.0.1", port), timeout=0.2).close()

@@ -13,6 +13,8 @@ from tensegrity.robots.qik import (
     timeout_parameter,
 )
 
+from tests.timing import scaled
+
 from .fake_qik import FORMAT_ERROR, FakeQik
 
 
@@ -24,7 +26,7 @@ def qik():
 
 
 def settle(fake, n_packets, timeout_s=2.0):
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while len(fake.packets) < n_packets and time.monotonic() < deadline:
         time.sleep(0.005)
     return fake.packets

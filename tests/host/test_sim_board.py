@@ -16,6 +16,7 @@ from tensegrity.sim.board import SimBoard, WorldClient
 from tensegrity_protocol import schema
 
 from tests.firmware.virtual import free_port, make_root, wait_for_tcp
+from tests.timing import scaled, slowdown
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
@@ -44,9 +45,12 @@ def robot_toml(tmp_path, board, tracker="world", url=None):
     path = tmp_path / f"board-{tracker}.toml"
     port = url or f"socket://127.0.0.1:{board.tcp_port}"
     tracker_table = f'kind = "world"\nurl = "{world}"' if tracker == "world" else 'kind = "imu"'
+    # the host's patience for each ack, scaled for a loaded machine (a board starved of CPU
+    # answers late); what the firmware itself does in time is checked on its own clock
+    ack = min(1.0, 0.1 * slowdown())
     path.write_text(
-        f'[robot]\nkind = "strut"\nport = "{port}"\n[tracker]\n{tracker_table}\n'
-        f'[operator]\nkind = "world"\nurl = "{world}"\n'
+        f'[robot]\nkind = "strut"\nport = "{port}"\nack_timeout_s = {ack:.3f}\nretries = 5\n'
+        f'[tracker]\n{tracker_table}\n[operator]\nkind = "world"\nurl = "{world}"\n'
     )
     return path
 
@@ -269,7 +273,7 @@ def _learn(cfg, out, trials, *extra):
 
 
 def _wait_for_trials(out, n, proc, timeout_s=120):
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while time.monotonic() < deadline and proc.poll() is None:
         if (out / "trials.jsonl").exists() and len(trials(out)) >= n:
             return
@@ -310,7 +314,7 @@ def test_motion_capture_through_the_real_motioncapture_package(tmp_path):
 
     source = connect("mock", "", {"rate": 100, "rigid_bodies": "robot(0.1,0.2,0.05,1,0,0,0)"})
     tracker = MocapTracker(source, "robot")
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + scaled(5)
     while time.monotonic() < deadline:
         try:
             pose = tracker.pose()

@@ -16,6 +16,8 @@ from tensegrity.trackers.manual import ManualTracker
 from tensegrity.trackers.mocap import MocapTracker
 from tensegrity.trial import RobotTrials, TrialError, TrialResult
 
+from tests.timing import scaled
+
 from .fake_qik import FakeQik
 
 
@@ -56,7 +58,7 @@ class Recorder:
 
 
 def wait_pose(tracker, timeout_s=2.0):
-    deadline = time.monotonic() + timeout_s
+    deadline = time.monotonic() + scaled(timeout_s)
     while True:
         try:
             return tracker.pose()
@@ -273,12 +275,12 @@ def test_interrupting_the_runner_mid_trial_leaves_stop_bytes_last(tmp_path):
             stderr=subprocess.PIPE,
             text=True,
         )
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + scaled(30)
         while bytes([0xAA, 1, 0x08, 127]) not in fake.packets and time.monotonic() < deadline:
             time.sleep(0.01)
         time.sleep(0.3)  # mid-trial, while it resends the speeds
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=20)
+        out, err = proc.communicate(timeout=scaled(20))
         assert proc.returncode == 130, err
         time.sleep(0.1)
         assert fake.packets[-3:] == [
@@ -343,7 +345,7 @@ def test_a_killed_runner_is_stopped_by_the_qik_serial_timeout(tmp_path):
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
         )
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + scaled(30)
         while fake.devices[1]["m0"] != 127 and time.monotonic() < deadline:
             time.sleep(0.01)
         proc.kill()  # SIGKILL: no stop bytes can be sent

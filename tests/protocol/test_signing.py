@@ -44,8 +44,9 @@ def test_counters_only_grow_and_end_at_48_bits():
     s = Signer(KEY)
     got = [s.counter() for _ in range(1000)]
     assert all(b > a for a, b in zip(got, got[1:], strict=False))
-    s.raise_to(s.clock() + 10**9)
-    assert s.counter() > s.clock() + 10**9 - 1
+    floor = s.clock() + 10**9  # read once: the clock goes on between two readings
+    assert s.raise_to(floor)
+    assert s.counter() > floor
     assert not s.raise_to(s.clock() + 2 * Signer.MAX_AHEAD)  # a forged floor is not taken
     s._last = COUNTER_MAX
     try:
