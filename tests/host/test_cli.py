@@ -130,8 +130,9 @@ def test_bad_robot_and_missing_run_are_errors_not_tracebacks(tmp_path):
 
 
 def _kill_after(args, out, n_lines):
+    where = [] if "--resume" in args else ["--out", str(out)]  # a resume takes DIR's settings
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tensegrity", *args, "--out", str(out)],
+        [sys.executable, "-m", "tensegrity", *args, *where],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=ENV,
@@ -151,7 +152,9 @@ def _kill_after(args, out, n_lines):
 
 @pytest.mark.parametrize("algorithm", ["bo-prior", "bo"])
 def test_resume_after_sigkill_gives_the_uninterrupted_trials(tmp_path, algorithm):
-    # the CMA-ES maximiser takes ~0.1 s a suggestion: slow enough to kill between trials
+    # the CMA-ES maximiser takes ~0.1 s a suggestion: slow enough to kill between trials;
+    # bo's kills fall in its 10 random starts and after them, bo-prior's in its model
+    n, kills = (12, (3, 7, 11)) if algorithm == "bo" else (8, (2, 4, 6))
     args = [
         "learn",
         "--algorithm",
@@ -159,7 +162,7 @@ def test_resume_after_sigkill_gives_the_uninterrupted_trials(tmp_path, algorithm
         "--maximiser",
         "cmaes",
         "--trials",
-        "14",
+        str(n),
         "--seed",
         "11",
         "--no-plot",
@@ -167,16 +170,17 @@ def test_resume_after_sigkill_gives_the_uninterrupted_trials(tmp_path, algorithm
     ]
     cli(*args, "--out", str(tmp_path / "whole"))
     whole = trials(tmp_path / "whole")
-    assert len(whole) == 14
+    assert len(whole) == n
     out = tmp_path / "killed"
-    killed_at = [_kill_after(args, out, 3)]
-    for n in (7, 12):
+    killed_at = [_kill_after(args, out, kills[0])]
+    for k in kills[1:]:
         killed_at.append(
-            _kill_after(["learn", "--resume", str(out), "--quiet", "--no-plot"], out, n)
+            _kill_after(["learn", "--resume", str(out), "--quiet", "--no-plot"], out, k)
         )
     cli("learn", "--resume", str(out), "--quiet", "--no-plot")
     assert trials(out) == whole
-    assert killed_at[0] < 14  # it really was killed before the end
+    assert all(k < n for k in killed_at)  # each was killed before the end
+    assert killed_at == sorted(killed_at) and killed_at[-1] > killed_at[0]  # and resumed
 
 
 def test_resume_after_a_torn_last_line(tmp_path):
