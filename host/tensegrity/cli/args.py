@@ -35,13 +35,17 @@ def _number_as_value(arg: str) -> str:
     return arg
 
 
-def int_at_least(low: int, what: str):
+def int_at_least(low: int, what: str, high: int | None = None):
+    """An integer >= low (and <= high, if given), named `what` in the message."""
+
     def parse(text: str) -> int:
         text = text.strip()  # " -3": see _number_as_value
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{what} must be an integer, got {text!r}") from None
+        if high is not None and not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"{what} must be in {low}..{high}, got {value}")
         if value < low:
             raise argparse.ArgumentTypeError(f"{what} must be >= {low}, got {value}")
         return value
@@ -51,21 +55,8 @@ def int_at_least(low: int, what: str):
 
 #: seeds are 32-bit unsigned integers (what MuJoCo, numpy's legacy seeding and a campaign's
 #: replicate seeds all take); a larger one would be taken here and refused, or folded, later
-
-#: seeds are 32-bit unsigned integers (what MuJoCo, numpy's legacy seeding and a campaign's
-#: replicate seeds all take); a larger one would be taken here and refused, or folded, later
 SEED_MAX = 2**32 - 1
-
-
-def seed_number(text: str) -> int:
-    text = text.strip()
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
-    if not 0 <= value <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"--seed must be in 0..{SEED_MAX}, got {text}")
-    return value
+seed_number = int_at_least(0, "--seed", SEED_MAX)
 
 
 def path_arg(text: str) -> Path:

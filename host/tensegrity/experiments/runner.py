@@ -68,13 +68,12 @@ class CampaignRun:
 
     @classmethod
     def create(cls, campaign: Campaign, directory: str | Path) -> CampaignRun:
+        from ..journal.files import file_in_the_way
+
         d = Path(directory)
-        for parent in [d, *d.parents]:
-            if parent.exists() and not parent.is_dir():
-                what = "is a file" if parent == d else f"is below {parent}, which is a file"
-                raise CampaignError(f"cannot create the campaign directory {d}: it {what}")
-            if parent.exists():
-                break
+        why = file_in_the_way(d)
+        if why is not None:
+            raise CampaignError(f"cannot create the campaign directory {d}: {why}")
         if (d / CAMPAIGN_FILE).exists():
             raise CampaignError(f"{d} already holds a campaign; continue it with --resume {d}")
         if d.exists() and any(d.iterdir()):

@@ -89,6 +89,16 @@ class DirectoryLock:
         return None
 
 
+def file_in_the_way(p: Path) -> str | None:
+    """Why p cannot become a directory (it, or a folder above it, is a file), or None."""
+    for parent in [p, *p.parents]:
+        if parent.exists() and not parent.is_dir():
+            return "it is a file" if parent == p else f"it is below {parent}, which is a file"
+        if parent.exists():
+            return None
+    return None
+
+
 def new_directory(parent: str | os.PathLike[str], stem: str) -> Path:
     """A new, empty parent/stem, or parent/stem-2, -3, ... if that exists: made atomically, so
     two processes started in the same second (the stem's time stamp) never share one."""

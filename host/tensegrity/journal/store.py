@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .files import DirectoryLock, fsync_dir, write_json_atomic
+from .files import DirectoryLock, file_in_the_way, fsync_dir, write_json_atomic
 from .reading import Reading, read_info, read_trials, repair_hint
 from .records import (
     FORMAT,
@@ -124,12 +124,9 @@ class Journal:
 
 def _check_new_run_dir(p: Path) -> None:
     """A clear error unless p can become a new run directory."""
-    for parent in [p, *p.parents]:
-        if parent.exists() and not parent.is_dir():
-            what = "is a file" if parent == p else f"is below {parent}, which is a file"
-            raise JournalError(f"cannot create the run directory {p}: it {what}")
-        if parent.exists():
-            break
+    why = file_in_the_way(p)
+    if why is not None:
+        raise JournalError(f"cannot create the run directory {p}: {why}")
     if p.is_dir():
         if (p / RUN_FILE).exists() or (p / TRIALS_FILE).exists():
             holder = DirectoryLock.holder(p)
