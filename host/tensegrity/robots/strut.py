@@ -120,7 +120,7 @@ class StrutRobot:
             raise BoardSilent(f"the board at {self.url} stopped answering: {e}") from e
         except (serial.SerialException, OSError) as e:
             raise BoardSilent(
-                f"the link to the board at {self.url} broke during {name}: {e}"
+                f"the board at {self.url} stopped answering: its link broke during {name} ({e})"
             ) from e
         finally:
             # cut short (a broken port, Ctrl-C): the next command, stop() on the way out
