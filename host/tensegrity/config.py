@@ -104,11 +104,6 @@ MOTOR_SCHEMA = {
     "channel": (_INT, "0 (M0) or 1 (M1)"),
     "sign": (_INT, "1, or -1 for a motor wired the other way round"),
 }
-#: the keys each kind allows (kept for callers that list them)
-ROBOT_KEYS = {k: set(v) for k, v in ROBOT_SCHEMA.items()}
-TRACKER_KEYS = {k: set(v) for k, v in TRACKER_SCHEMA.items()}
-TRIAL_KEYS = set(TRIAL_SCHEMA)
-OPERATOR_KEYS = {k: set(v) for k, v in OPERATOR_SCHEMA.items()}
 #: ranges checked here, before any robot opens: key -> (low, high)
 RANGES = {
     ("qik", "baud"): (1200, 38400),
