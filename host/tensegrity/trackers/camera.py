@@ -1,0 +1,393 @@
+"""A webcam over the floor as the tracker: the robot's cards located in 3-D on every frame,
+its centre projected onto the floor (vision/).
+
+Frames come from a source (vision/sources.py) on a thread of their own, or are fed by the
+simulated webcam on the simulator's clock (sim/camera.py). Each is timestamped at its
+exposure's middle; the poses are kept for a few seconds, so that a trial's start and end are
+the poses at the gait's start and stop (interpolated between the frames either side), not
+whatever frame came last. The floor is located once from its markers, averaged over the
+first frames, and held: a robot that covers a floor marker does not move the floor, and a
+camera that is bumped (the held floor no longer fits its markers) is noticed and the floor
+found again.
+
+A robot not seen for longer than `max_age_s` is TrackingLost, never a distance of 0, and so is
+a trial whose start or stop falls in such a gap.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from . import Pose, TrackingLost, wrap
+
+FLOOR_FRAMES = 15
+MOVED_FRAMES = 15
+MOVED_PX = 3.0
+
+
+class CameraTracker:
+    live = True
+
+    def __init__(
+        self,
+        locator,
+        source=None,
+        max_age_s: float = 0.5,
+        clock=time.monotonic,
+        advance=None,
+        period_s: float = 1 / 30,
+        history_s: float = 10.0,
+    ) -> None:
+        self.locator = locator
+        self.source = source
+        self.max_age_s = max_age_s
+        self.clock = clock
+        self.advance = advance  # fed mode: runs the simulation on to make the next frames
+        self.period_s = period_s
+        self._poses: deque = deque()
+        self.history_s = history_s
+        self._cond = threading.Condition()
+        self._last_t: float | None = None  # the newest frame processed
+        self._floor_views: list[dict[int, np.ndarray]] = []
+        self._moved = 0
+        self.camera_moves = 0
+        self.frames = 0
+        self.seen = 0
+        self.markers_seen = 0
+        self._error: BaseException | None = None
+        self._stop = threading.Event()
+        self._recorder = None
+        self._reference = None  # (R, yaw) of the robot at rest before the trial
+        self.last_frame = None
+        self.last_detections: dict[int, np.ndarray] = {}
+        self._thread = None
+        if source is not None:
+            self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
+            self._thread.start()
+
+    # frames in
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                item = self.source.read()
+                if item is None:
+                    raise TrackingLost(f"the camera stopped giving frames ({self.frames} read)")
+                self.feed(*item)
+        except BaseException as e:  # the source failed: said on the next pose()
+            with self._cond:
+                self._error = e
+                self._cond.notify_all()
+
+    def feed(self, t: float, frame: np.ndarray) -> None:
+        """One frame, exposed around time t: detect, hold the floor, locate the robot."""
+        if self.frames == 0:
+            self.locator.calib.check_frame(frame)
+        seen = self.locator.detect(frame)
+        self._watch_floor(seen)
+        fix = self.locator.locate(seen, t, frame)
+        with self._cond:
+            self.frames += 1
+            self.markers_seen += sum(1 for i in seen if i in self.locator.robot.ids)
+            if fix is not None:
+                self.seen += 1
+                self._poses.append((t, fix))
+                while self._poses and self._poses[0][0] < t - self.history_s:
+                    self._poses.popleft()
+            self._last_t = t
+            self.last_frame, self.last_detections = frame, seen
+            self._cond.notify_all()
+        if self._recorder is not None:
+            self._recorder.write(frame, seen, fix, self.locator)
+
+    def _watch_floor(self, seen: dict[int, np.ndarray]) -> None:
+        loc = self.locator
+        floor_ids = [i for i in loc.floor_markers.places if i in seen]
+        if loc.floor is None:
+            if floor_ids:
+                self._floor_views.append({i: seen[i] for i in floor_ids})
+            if len(self._floor_views) >= FLOOR_FRAMES:
+                loc.floor = _floor_from_views(loc, self._floor_views)
+                self._floor_views = []
+            return
+        err = loc.floor_error_px(seen)
+        self._moved = self._moved + 1 if err is not None and err > MOVED_PX else 0
+        if self._moved >= MOVED_FRAMES:  # the camera was bumped: find the floor again
+            loc.floor = None
+            self._moved = 0
+            self.camera_moves += 1
+
+    def wait_for_floor(self, timeout_s: float = 5.0) -> None:
+        """Until the floor is located (TrackingLost after timeout_s of frames without it)."""
+        deadline = time.monotonic() + timeout_s
+        frames0 = self.frames
+        with self._cond:
+            while self.locator.floor is None and self._error is None:
+                if self.advance is not None:
+                    if (self.frames - frames0) * self.period_s > timeout_s:
+                        break
+                    self._cond.release()
+                    try:
+                        self.advance(self.period_s)
+                    finally:
+                        self._cond.acquire()
+                    continue
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                self._cond.wait(remaining)
+            self._check()
+
+    def before_trial(self) -> None:
+        """Before the gait starts (the robot at rest): the floor must be known, and the robot's
+        rest pose is the reference its turns are measured from."""
+        self.wait_for_floor()
+        self._reference = None
+        try:
+            self.pose()
+        except TrackingLost:
+            return  # said when the trial asks for its start
+        with self._cond:
+            fix = self._poses[-1][1]
+            self._reference = (fix.R, fix.yaw_rad)
+
+    # poses out
+    def _check(self) -> None:
+        if self._error is not None:
+            e = self._error
+            if isinstance(e, TrackingLost):
+                raise e
+            raise TrackingLost(f"the camera failed: {e}") from e
+        if self.locator.floor is None:
+            ids = ", ".join(str(i) for i in self.locator.floor_markers.places)
+            raise TrackingLost(
+                f"the floor is not located yet: no floor marker (ids {ids}) in "
+                f"{FLOOR_FRAMES} frames of {self.frames}"
+            )
+
+    def _yaw(self, fix) -> float:
+        """The heading, as the ground truth measures a turn: the planar rotation (2-D Kabsch)
+        of the strut ends from the robot at rest before the trial to now, plus that rest
+        pose's own heading. (A robot that rolls onto another face changes its ends' plan view;
+        differences of two headings each taken from the robot as built would not be the turn
+        between them.)"""
+        if self._reference is None:
+            return fix.yaw_rad
+        R0, yaw0 = self._reference
+        from ..vision.locate import planar_turn
+
+        return wrap(yaw0 + planar_turn(self.locator.robot.ends(), R0, fix.R))
+
+    def _pose(self, t: float, fix) -> Pose:
+        return Pose(t, float(fix.centre[0]) * 100, float(fix.centre[1]) * 100, self._yaw(fix))
+
+    def pose(self) -> Pose:
+        """The newest pose; TrackingLost if the robot has not been seen for max_age_s."""
+        if self.advance is not None and self._last_t is None:
+            self.advance(self.period_s)
+        with self._cond:
+            self._check()
+            if not self._poses:
+                raise TrackingLost(f"the robot's cards not seen in {self.frames} frames")
+            t, fix = self._poses[-1]
+            age = self.clock() - t
+            if age > self.max_age_s:
+                raise TrackingLost(f"the robot's cards not seen for {age:.2f} s")
+            return self._pose(t, fix)
+
+    def pose_at(self, t: float) -> Pose:
+        """The pose at time t (a gait's start or stop): between the frames either side of it,
+        once a frame after t has come; TrackingLost if the robot was not seen near t."""
+        deadline = time.monotonic() + self.max_age_s + 1.0
+        with self._cond:
+            while self._error is None and (self._last_t is None or self._last_t < t):
+                if self.advance is not None:
+                    self._cond.release()
+                    try:
+                        self.advance(self.period_s)
+                    finally:
+                        self._cond.acquire()
+                    continue
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise TrackingLost(f"no frame from the camera after t = {t:.3f} s")
+                self._cond.wait(remaining)
+            self._check()
+            before = after = None
+            for tp, fix in reversed(self._poses):
+                if tp >= t:
+                    after = (tp, fix)
+                else:
+                    before = (tp, fix)
+                    break
+            near = [p for p in (before, after) if p is not None and abs(p[0] - t) <= self.max_age_s]
+            if not near:
+                raise TrackingLost(
+                    f"the robot's cards not seen within {self.max_age_s:g} s of t = {t:.3f} s"
+                )
+            if len(near) == 1 or after[0] - before[0] > self.max_age_s:
+                tp, fix = min(near, key=lambda p: abs(p[0] - t))
+                return self._pose(t, fix)
+            (t0, a), (t1, b) = before, after
+            w = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
+            x, y = (1 - w) * a.centre[:2] + w * b.centre[:2]
+            ya, yb = self._yaw(a), self._yaw(b)
+            return Pose(t, float(x) * 100, float(y) * 100, wrap(ya + w * wrap(yb - ya)))
+
+    # what a user sees
+    def stats(self) -> dict[str, float]:
+        with self._cond:
+            return {
+                "frames": self.frames,
+                "located": self.seen,
+                "detection_rate": self.seen / self.frames if self.frames else 0.0,
+                "cards_per_frame": self.markers_seen / self.frames if self.frames else 0.0,
+                "camera_moves": self.camera_moves,
+            }
+
+    def recent_poses(self, seconds: float) -> list[tuple[float, object]]:
+        with self._cond:
+            if not self._poses:
+                return []
+            end = self._poses[-1][0]
+            return [(t, f) for t, f in self._poses if t >= end - seconds]
+
+    def start_recording(self, path: str | Path, fps: float | None = None) -> None:
+        self.stop_recording()
+        self._recorder = Recorder(path, fps or 1 / self.period_s)
+
+    def stop_recording(self) -> Path | None:
+        rec, self._recorder = self._recorder, None
+        return rec.close() if rec is not None else None
+
+    def close(self) -> None:
+        self._stop.set()
+        self.stop_recording()
+        if self.source is not None:
+            self.source.close()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+
+def _floor_from_views(locator, views: list[dict[int, np.ndarray]]):
+    """The floor's pose from the mean corners of each floor marker seen in at least half of
+    the views (the camera and the floor stay still while it is found)."""
+    counts: dict[int, list[np.ndarray]] = {}
+    for v in views:
+        for i, c in v.items():
+            counts.setdefault(i, []).append(c)
+    mean = {i: np.mean(cs, axis=0) for i, cs in counts.items() if len(cs) >= len(views) / 2}
+    return locator.fit_floor(mean)
+
+
+class Recorder:
+    """Annotated frames of a trial, as a Motion-JPEG AVI beside the trial's record."""
+
+    def __init__(self, path: str | Path, fps: float) -> None:
+        from ..vision import load_cv2
+
+        self.cv2 = load_cv2()
+        self.path = Path(path)
+        self.fps = fps
+        self.writer = None
+        self.track: list[tuple[float, float, float]] = []
+
+    def write(self, frame, seen, fix, locator) -> None:
+        cv2 = self.cv2
+        if self.writer is None:
+            h, w = frame.shape[:2]
+            self.writer = cv2.VideoWriter(
+                str(self.path), cv2.VideoWriter_fourcc(*"MJPG"), self.fps, (w, h)
+            )
+            if not self.writer.isOpened():
+                raise TrackingLost(f"cannot write the video {self.path}")
+        if fix is not None:
+            self.track.append(tuple(fix.centre))
+        self.writer.write(annotate(frame, seen, fix, locator, self.track))
+
+    def close(self) -> Path | None:
+        if self.writer is None:
+            return None
+        self.writer.release()
+        return self.path
+
+
+def annotate(frame, seen, fix, locator, track=()) -> np.ndarray:
+    """The frame with the markers found outlined (robot green, floor blue), the robot's centre
+    and heading on the floor, and its track."""
+    from ..vision import load_cv2
+
+    cv2 = load_cv2()
+    out = frame.copy()
+    for i, c in seen.items():
+        colour = (0, 200, 0) if i in locator.robot.ids else (255, 120, 0)
+        cv2.polylines(out, [c.astype(np.int32).reshape(-1, 1, 2)], True, colour, 1, cv2.LINE_AA)
+        cv2.putText(
+            out,
+            str(i),
+            tuple(int(v) for v in c[0]),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            colour,
+            1,
+            cv2.LINE_AA,
+        )
+    floor = locator.floor
+    if floor is not None:
+
+        def project(points_floor):
+            rvec = cv2.Rodrigues(floor.R)[0]
+            p, _ = cv2.projectPoints(
+                np.asarray(points_floor, float).reshape(-1, 3),
+                rvec,
+                floor.t.reshape(3, 1),
+                locator.calib.K,
+                locator.calib.dist,
+            )
+            return p.reshape(-1, 2)
+
+        if len(track) > 1:
+            pts = project([(x, y, 0.0) for x, y, _ in track])
+            cv2.polylines(
+                out, [pts.astype(np.int32).reshape(-1, 1, 2)], False, (0, 220, 255), 1, cv2.LINE_AA
+            )
+        if fix is not None:
+            c = fix.centre
+            head = (c[0] + 0.03 * math.cos(fix.yaw_rad), c[1] + 0.03 * math.sin(fix.yaw_rad), 0)
+            p = project([(c[0], c[1], 0.0), head])
+            cv2.circle(out, tuple(int(v) for v in p[0]), 4, (0, 0, 255), -1, cv2.LINE_AA)
+            cv2.line(
+                out,
+                tuple(int(v) for v in p[0]),
+                tuple(int(v) for v in p[1]),
+                (0, 0, 255),
+                1,
+                cv2.LINE_AA,
+            )
+            cv2.putText(
+                out,
+                f"x {c[0] * 100:.1f} y {c[1] * 100:.1f} cm yaw {fix.yaw_rad:.2f}",
+                (8, 18),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.5,
+                (0, 0, 255),
+                1,
+                cv2.LINE_AA,
+            )
+    if fix is None:
+        cv2.putText(
+            out,
+            "robot not seen",
+            (8, 18),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5,
+            (0, 0, 255),
+            1,
+            cv2.LINE_AA,
+        )
+    return out
