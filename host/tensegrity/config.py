@@ -20,6 +20,16 @@ messages that name the bad key.
     hostname = "192.168.1.10"
     rigid_body = "tensegrity"
 
+    # camera (docs/hardware.md): a webcam over the floor, the robot's cards and floor markers
+    # kind = "camera"
+    # device = 0                  # an index, "/dev/video0", "http://HOST:PORT/..." (MJPEG),
+    #                             # or a video file
+    # calibration = "camera.json" # from `tensegrity camera calibrate`, beside this file
+    # width = 1280, height = 720, fps = 30, latency_s = 0.03, max_age_s = 0.5
+    # pair_gap_mm = 41.4          # measured: the distance between two parallel struts' axes
+    # floor = {"20" = [-20, 15], "21" = [20, 15], "22" = [20, -15], "23" = [-20, -15]}  # cm
+    # floor_marker_mm = 60, marker_mm = 20, lift_mm = 18.5
+
     [trial]
     yaw_rule = "strikes"          # or "plain"
 
@@ -83,6 +93,21 @@ TRACKER_SCHEMA: dict[str, dict[str, tuple[tuple[type, ...], str]]] = {
         "calibrate_samples": (_INT, "an integer number of samples, 1 to 10000"),
     },
     "manual": {"kind": (_STR, "a tracker kind")},
+    "camera": {
+        "kind": (_STR, "a tracker kind"),
+        "device": ((int, str), "a camera index, a device path, an http:// stream or a video file"),
+        "calibration": (_STR, "the calibration file's path, as a string"),
+        "width": (_INT, "an integer width in pixels, 16 to 8192"),
+        "height": (_INT, "an integer height in pixels, 16 to 8192"),
+        "fps": (_NUM, "a frame rate, > 0 and at most 240"),
+        "latency_s": (_NUM, "a number of seconds, 0 to 1"),
+        "max_age_s": (_NUM, "a number of seconds, > 0"),
+        "pair_gap_mm": (_NUM, "the gap between parallel struts' axes in mm, measured"),
+        "marker_mm": (_NUM, "the robot's printed marker size in mm"),
+        "lift_mm": (_NUM, "the card's height over its strut's axis in mm"),
+        "floor": (_TABLE, 'a table of floor marker ids to [x_cm, y_cm] ("20" = [-20, 15])'),
+        "floor_marker_mm": (_NUM, "the floor markers' printed size in mm"),
+    },
     "world": {
         "kind": (_STR, "a tracker kind"),
         "url": (_STR, 'the world\'s address, as a string ("tcp://HOST:PORT")'),
@@ -116,6 +141,14 @@ RANGES = {
     ("strut", "ack_timeout_s"): (0.01, 10),
     ("strut", "retries"): (0, 20),
     ("tracker", "max_age_s"): (1e-3, 60),
+    ("tracker", "width"): (16, 8192),
+    ("tracker", "height"): (16, 8192),
+    ("tracker", "fps"): (1e-3, 240),
+    ("tracker", "latency_s"): (0, 1),
+    ("tracker", "pair_gap_mm"): (10, 200),
+    ("tracker", "marker_mm"): (1, 200),
+    ("tracker", "lift_mm"): (0, 100),
+    ("tracker", "floor_marker_mm"): (1, 1000),
     ("tracker", "calibrate_samples"): (1, 10000),
     ("trial", "trial_s"): (1e-3, 60),
 }
@@ -235,8 +268,24 @@ def load(path: str | Path) -> dict[str, Any]:
             f'{path}: [tracker] kind: "imu" is the strut board\'s own odometry; [robot] kind '
             f"is {kind!r}"
         )
-    for key in {"mocap": ("system", "hostname", "rigid_body"), "world": ("url",)}.get(tkind, ()):
+    required = {
+        "mocap": ("system", "hostname", "rigid_body"),
+        "world": ("url",),
+        "camera": ("device", "calibration"),
+    }
+    for key in required.get(tkind, ()):
         c.require("tracker", tracker, key, TRACKER_SCHEMA[tkind])
+    if tkind == "camera" and "floor" in tracker:
+        expected = TRACKER_SCHEMA["camera"]["floor"][1]
+        for mid, place in tracker["floor"].items():
+            ok = (
+                mid.isdigit()
+                and isinstance(place, list)
+                and len(place) == 2
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in place)
+            )
+            if not ok:
+                c.fail("tracker", f"floor.{mid}", expected, place)
     trial = c.table("trial", data.get("trial", {}))
     c.keys("trial", trial, TRIAL_SCHEMA)
     if trial.get("yaw_rule", "strikes") not in ("strikes", "plain"):

@@ -18,6 +18,7 @@ from .robots import parse_robot_spec, sim_variant
 from .trial import FunctionTrials, RobotTrials, TrialSource
 
 __all__ = [
+    "CameraSimTrials",
     "SimTrials",
     "open_operator",
     "open_robot",
@@ -72,6 +73,62 @@ class SimTrials(RobotTrials):
         }
 
 
+class CameraSimTrials(RobotTrials):
+    """The simulated robot measured by the simulated webcam (sim/camera.py) through the camera
+    tracker, as a user's rig would be: the tracker uses the calibration it makes itself from
+    rendered views of the board, and the cards as measured on the robot, not the simulator's
+    truth. `truth` is the simulator's ground truth beside it."""
+
+    def __init__(
+        self,
+        variant: str,
+        seed: int,
+        params=None,
+        spec=None,
+        yaw_rule="strikes",
+        model: str | None = None,
+        calibration=None,
+        views: int = 24,
+    ) -> None:
+        from .robots.sim import SimDriver  # noqa: F401 (the driver below is one)
+        from .sim.camera import SimCamera, SimCameraDriver, WebcamSpec
+        from .sim.models import DEFAULT_MODEL, default_params
+        from .sim.robot import SimRobot
+        from .sim.scene import Scene, measured_markers
+        from .trackers.camera import CameraTracker
+        from .trackers.sim import SimTracker
+        from .vision.calibration import calibrate
+        from .vision.locate import Locator
+        from .vision.markers import FloorMarkers
+
+        if params is None:
+            params = default_params(model or DEFAULT_MODEL)
+        self.sim = SimRobot(variant, params, seed, yaw_rule)
+        self.markers = measured_markers(self.sim)
+        self.spec = spec or WebcamSpec(seed=seed)
+        self.camera = SimCamera(self.sim, self.spec, Scene(robot_markers=self.markers))
+        if calibration is None:
+            calibration = calibrate(self.camera.board_views(views, seed=seed))
+        self.calibration = calibration
+        driver = SimCameraDriver(self.sim, self.camera)
+        tracker = CameraTracker(
+            Locator(calibration, self.markers, FloorMarkers()),
+            clock=driver.now,
+            advance=driver.hold,
+            period_s=1 / self.spec.fps,
+        )
+        driver.sink = tracker.feed
+        self.driver = driver
+        self.truth = SimTracker(driver)
+        super().__init__(driver, tracker, f"sim:{variant}+camera", yaw_rule)
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.camera.close()
+
+
 def open_robot(robot: dict[str, Any], path: str | Path = "the robot config"):
     """The robot of a checked [robot] table (see load)."""
     if robot["kind"] == "qik":
@@ -96,6 +153,55 @@ def open_robot(robot: dict[str, Any], path: str | Path = "the robot config"):
     )
 
 
+def camera_setup(tracker: dict[str, Any], path: str | Path = "the robot config"):
+    """The calibration, the robot's cards and the floor markers of a [tracker] kind "camera"
+    table (VisionError naming what is wrong)."""
+    from .vision import calibration
+    from .vision.markers import FloorMarkers, RobotMarkers
+
+    calib_path = Path(tracker["calibration"])
+    if not calib_path.is_absolute():
+        calib_path = Path(path).parent / calib_path
+    calib = calibration.load(calib_path)
+    robot_kw = {
+        k: float(tracker[k]) for k in ("pair_gap_mm", "marker_mm", "lift_mm") if k in tracker
+    }
+    markers = RobotMarkers(**robot_kw)
+    floor_kw: dict[str, Any] = {}
+    if "floor" in tracker:
+        floor_kw["places"] = {
+            int(k): (float(v[0]), float(v[1])) for k, v in tracker["floor"].items()
+        }
+    if "floor_marker_mm" in tracker:
+        floor_kw["marker_mm"] = float(tracker["floor_marker_mm"])
+    floor = FloorMarkers(**floor_kw)
+    from .vision.markers import check_ids
+
+    check_ids(markers, floor)
+    return calib, markers, floor
+
+
+def open_camera_tracker(tracker: dict[str, Any], path: str | Path = "the robot config"):
+    from .trackers.camera import CameraTracker
+    from .vision.locate import Locator
+    from .vision.sources import open_source
+
+    calib, markers, floor = camera_setup(tracker, path)
+    source = open_source(
+        tracker["device"],
+        tracker.get("width", calib.size[0]),
+        tracker.get("height", calib.size[1]),
+        tracker.get("fps", 30),
+        tracker.get("latency_s", 0.03),
+    )
+    return CameraTracker(
+        Locator(calib, markers, floor),
+        source,
+        max_age_s=tracker.get("max_age_s", 0.5),
+        period_s=1 / tracker.get("fps", 30),
+    )
+
+
 def open_tracker(tracker: dict[str, Any], robot):
     kind = tracker["kind"]
     if kind == "manual":
@@ -112,6 +218,8 @@ def open_tracker(tracker: dict[str, Any], robot):
         return ImuTracker(
             robot, tracker.get("max_age_s", 0.3), tracker.get("calibrate_samples", 100)
         )
+    if kind == "camera":
+        return open_camera_tracker(tracker)
     from .trackers.mocap import MocapTracker, connect
 
     return MocapTracker(
@@ -135,7 +243,10 @@ def open_robot_config(path: str | Path):
     cfg = load(path)
     robot = open_robot(cfg["robot"], path)
     try:
-        tracker = open_tracker(cfg["tracker"], robot)
+        if cfg["tracker"]["kind"] == "camera":
+            tracker = open_camera_tracker(cfg["tracker"], path)
+        else:
+            tracker = open_tracker(cfg["tracker"], robot)
     except BaseException:
         robot.close()
         raise

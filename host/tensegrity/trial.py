@@ -171,6 +171,8 @@ class RobotTrials:
         limit_rad: float = YAW_LIMIT_RAD,
     ) -> None:
         make_yaw_rule(yaw_rule, limit_rad)  # checks the name now, not at the first trial
+        #: where a tracker that records (the camera) saves each trial's video, or None
+        self.record_dir = None
         self.robot = robot
         self.tracker = tracker
         self.name = name
@@ -208,13 +210,22 @@ class RobotTrials:
         if read_errors is not None:
             read_errors()  # reading clears it: the serial timeout fired while the operator reset
         prepare = getattr(self.tracker, "before_trial", None)
+        # a tracker that keeps its poses in time (the camera) gives them at the gait's start
+        # and stop, between the frames either side; others give their latest
+        pose_at = getattr(self.tracker, "pose_at", None)
+        recording = self.record_dir is not None and hasattr(self.tracker, "start_recording")
         try:
             if prepare is not None:
                 prepare()
-            start = self.tracker.pose() if live else None
+            if recording:
+                from pathlib import Path
+
+                Path(self.record_dir).mkdir(parents=True, exist_ok=True)
+                self.tracker.start_recording(Path(self.record_dir) / f"trial-{attempt:04d}.avi")
+            t0 = self._now()
+            start = (pose_at(t0) if pose_at is not None else self.tracker.pose()) if live else None
             last = start
             stopped = False
-            t0 = self._now()
             try:
                 self.robot.set_speeds(x)
                 for k in range(round(self.trial_s * YAW_RATE_HZ)):
@@ -224,11 +235,14 @@ class RobotTrials:
                         if rule.update(wrap(last.yaw_rad - start.yaw_rad)):
                             stopped = True
                             break
+                t_stop = self._now()
             except BaseException as e:
                 stop_on_the_way_out(self.robot, e)
                 raise
             self.robot.stop()
             elapsed = min(self._now() - t0, self.trial_s)
+            if live and pose_at is not None:
+                last = pose_at(t_stop)
             if read_errors is not None:  # the Qik's error byte, after every trial
                 errors = {d: e for d, e in read_errors().items() if e}
                 if errors:
@@ -244,6 +258,9 @@ class RobotTrials:
             distance, stopped = self.tracker.final()
         except TrackingLost as e:
             raise TrialError(f"tracking lost: {e}") from e
+        finally:
+            if recording:
+                self.tracker.stop_recording()
         return TrialResult(distance / self.trial_s, distance, elapsed, stopped)
 
     def close(self) -> None:
