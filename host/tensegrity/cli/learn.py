@@ -100,6 +100,11 @@ def add_parser(sub) -> None:
     )
     learn.add_argument("--quiet", action="store_true", help="print nothing but the summary")
     learn.add_argument(
+        "--record",
+        action="store_true",
+        help="a camera tracker saves each trial's annotated video in DIR/video/",
+    )
+    learn.add_argument(
         "--auto",
         action="store_true",
         help="on a real robot, keep every trial without asking (a rig that resets itself)",
@@ -178,6 +183,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         operator = _operator(robot, args.auto)
         if operator is not None:
             run.operator = operator
+        if args.record:
+            run.source.record_dir = run.path / "video"
         for warning in run.journal.warnings:
             say(f"tensegrity: warning: {warning}")
         s = run.settings
@@ -244,6 +251,14 @@ class _TrialProgress:
 
 
 def _check_learn_options(args: argparse.Namespace, robot: str) -> None:
+    if args.record:
+        from ..config import load
+
+        if not robot.endswith(".toml") or load(robot)["tracker"]["kind"] != "camera":
+            raise ValueError(
+                f'--record needs a camera tracker ([tracker] kind = "camera"); robot {robot} '
+                "has none"
+            )
     """Options that do nothing on this robot are said so; what would fail at the end, fails now."""
     kind, _ = parse_robot_spec(robot)
     if args.render_best:

@@ -17,7 +17,19 @@ import threading
 
 from .. import TensegrityError, __version__
 from ..robots import is_hardware
-from . import drive, experiment, flash, journal, learn, monitor, protocol, qik, report, sim
+from . import (
+    camera,
+    drive,
+    experiment,
+    flash,
+    journal,
+    learn,
+    monitor,
+    protocol,
+    qik,
+    report,
+    sim,
+)
 from .args import Parser
 from .signals import Terminated, on_sigint
 
@@ -39,7 +51,7 @@ examples:
 """
 
 #: the command groups, in the order --help lists them
-COMMANDS = (learn, drive, monitor, flash, sim, experiment, report, protocol, qik, journal)
+COMMANDS = (learn, drive, monitor, flash, camera, sim, experiment, report, protocol, qik, journal)
 
 
 def build_parser() -> argparse.ArgumentParser:
