@@ -76,6 +76,17 @@ class ImuSimDriver:
         acc, gyro = self.sim.imu()
         return acc / 9.80665, np.degrees(gyro)
 
+    def _run(self, seconds: float, drive: bool = True) -> None:
+        """The physics on by `seconds` in 1-ms steps, each one internal sample of the chip's
+        1-kHz low-pass filter (DLPF_CFG 3, 44 Hz, as the firmware sets it)."""
+        for _ in range(max(1, round(seconds / 0.001))):
+            if drive:
+                self.driver.hold(0.001)
+            else:
+                self.sim._step(0.001)
+            acc, gyro = self._sample()
+            self.model.feed(0.001, acc, gyro)
+
     def _imu_step(self) -> None:
         self.imu.read()
         i = self.imu
@@ -95,9 +106,9 @@ class ImuSimDriver:
 
     def reset_for_trial(self, attempt: int) -> None:
         self.driver.reset_for_trial(attempt)
-        self.imu.calibrate(100, wait=lambda: self.sim._step(self.period))  # at rest, 0.5 s
+        self.imu.calibrate(100, wait=lambda: self._run(self.period, drive=False))  # at rest
         for _ in range(60):  # the gravity estimate settles
-            self.sim._step(self.period)
+            self._run(self.period, drive=False)
             self._imu_step()
         self.odo.reset()
 
@@ -106,7 +117,7 @@ class ImuSimDriver:
 
     def hold(self, seconds: float) -> None:
         for _ in range(max(1, round(seconds / self.period))):
-            self.driver.hold(self.period)
+            self._run(self.period)
             self._imu_step()
 
     def stop(self) -> None:

@@ -78,7 +78,16 @@ class SimBoard(VirtualBoard):
             n = int((target - self.sim.data.time) / dt)
             if n > 0:
                 t = time.monotonic()
-                self.sim._mj.mj_step(self.sim.model, self.sim.data, nstep=n)
+                # in 1-ms steps, each fed to the MPU-6050's low-pass filter as its internal
+                # 1-kHz sampling sees the motion (the vibration is 150-230 Hz)
+                chunk = max(1, round(0.001 / dt))
+                done = 0
+                while done < n:
+                    k = min(chunk, n - done)
+                    self.sim._mj.mj_step(self.sim.model, self.sim.data, nstep=k)
+                    done += k
+                    acc, gyro = self.sim.imu()
+                    self.imu.feed(k * dt, acc / G, np.degrees(gyro))
                 self.behind_s = max(self.behind_s, (time.monotonic() - t) - n * dt)
 
     def _run_physics(self) -> None:

@@ -48,9 +48,26 @@ class Mpu6050:
     (PS-MPU-6000A): WHO_AM_I 0x68, asleep at power-on (PWR_MGMT_1 0x40, data registers read 0),
     full-scale ranges from ACCEL_CONFIG/GYRO_CONFIG, gyro zero-rate offsets within +-20 deg/s,
     accelerometer zero-g offsets within +-50 mg (x, y) and +-80 mg (z), white noise, and
-    saturation at the int16 limits."""
+    saturation at the int16 limits; and the digital low-pass filter that CONFIG (0x1A)
+    DLPF_CFG selects (register map, 4.3): the data registers hold the filtered signal.
+
+    A world that can sample the motion at the chip's internal rate calls feed() every
+    millisecond (sim/board.py does, from the physics): the filter then sees the vibration as the
+    chip does and the registers hold what it lets through. Without feed() each read samples
+    the world once and the filter runs on those samples."""
 
     ADDRESS = 0x68
+    #: DLPF_CFG -> (accelerometer bandwidth Hz, gyroscope bandwidth Hz), RM-MPU-6000A 4.3
+    DLPF = {
+        0: (260.0, 256.0),
+        1: (184.0, 188.0),
+        2: (94.0, 98.0),
+        3: (44.0, 42.0),
+        4: (21.0, 20.0),
+        5: (10.0, 10.0),
+        6: (5.0, 5.0),
+        7: (260.0, 256.0),
+    }
 
     def __init__(self, seed: int = 0, sample=None) -> None:
         rng = np.random.default_rng(seed)
@@ -68,6 +85,33 @@ class Mpu6050:
         self.regs[:] = bytes(128)
         self.regs[0x6B] = 0x40  # SLEEP
         self.regs[0x75] = 0x68
+        self._state: np.ndarray | None = None  # the filter's two stages, (2, 6)
+        self._fed = False
+        self._last_read: float | None = None
+
+    def bandwidths(self) -> tuple[float, float]:
+        return self.DLPF[self.regs[0x1A] & 7]
+
+    def _filter(self, dt: float, x: np.ndarray) -> np.ndarray:
+        """Two equal first-order stages per axis, -3 dB at the selected bandwidth (each stage's
+        corner 1.554 times higher), the group delay of a two-pole filter; state kept."""
+        if self._state is None:
+            self._state = np.array([x, x], dtype=float)
+            return x
+        bw_a, bw_g = self.bandwidths()
+        corner = np.r_[[bw_a] * 3, [bw_g] * 3] * 1.554
+        alpha = 1.0 - np.exp(-2 * np.pi * corner * max(dt, 0.0))
+        self._state[0] += alpha * (x - self._state[0])
+        self._state[1] += alpha * (self._state[0] - self._state[1])
+        return self._state[1].copy()
+
+    def feed(self, dt: float, accel_g: np.ndarray, gyro_dps: np.ndarray) -> None:
+        """One internal sample, dt after the last: the world's motion into the filter."""
+        if self.regs[0x6B] & 0x40:
+            self._state = None  # asleep: no conversions
+            return
+        self._fed = True
+        self._filter(dt, np.r_[accel_g, gyro_dps])
 
     def read(self, reg: int, n: int) -> bytes:
         if 0x3B <= reg + n - 1 and reg <= 0x48:
@@ -88,7 +132,17 @@ class Mpu6050:
         if self.regs[0x6B] & 0x40:
             self.regs[0x3B:0x49] = bytes(14)  # asleep: no conversions
             return
-        accel_g, gyro_dps = self.sample()
+        if self._fed and self._state is not None:
+            filtered = self._state[1]
+        else:
+            import time
+
+            now = time.monotonic()
+            dt = 0.0 if self._last_read is None else now - self._last_read
+            self._last_read = now
+            accel_g, gyro_dps = self.sample()
+            filtered = self._filter(dt, np.r_[accel_g, gyro_dps])
+        accel_g, gyro_dps = filtered[:3], filtered[3:]
         a_fs = 2 << ((self.regs[0x1C] >> 3) & 3)  # 2, 4, 8, 16 g
         g_fs = 250 << ((self.regs[0x1B] >> 3) & 3)  # 250 ... 2000 deg/s
         a = np.asarray(accel_g) + self.accel_bias_g + self.rng.normal(0, self.accel_noise_g, 3)
