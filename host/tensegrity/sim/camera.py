@@ -118,7 +118,11 @@ class SimCamera:
         self.spec = spec = spec or WebcamSpec()
         self.robot = robot
         xml, assets = decorate(
-            model_xml(robot.params, robot.variant), robot, spec, scene or Scene()
+            model_xml(robot.params, robot.variant),
+            robot,
+            spec.height_m,
+            render_fovy(spec),
+            scene or Scene(),
         )
         self.model = mujoco.MjModel.from_xml_string(xml, assets)
         if self.model.nq != robot.model.nq:
@@ -247,7 +251,7 @@ class SimCamera:
             self._background = self.render(q).astype(np.float32)
         return self._background
 
-    def expose(self, qposes: list[np.ndarray]) -> np.ndarray:
+    def expose(self, qposes: list[np.ndarray], encoded: bool = False):
         """The frame whose exposure saw the robot at each of qposes in turn."""
         cv2 = self.cv2
         box = self._robot_box(qposes)
@@ -256,17 +260,18 @@ class SimCamera:
             for q in qposes:
                 cv2.accumulate(self.render(q), acc)
             acc *= 1.0 / len(qposes)
-            return self.develop(acc)
+            return self.develop(acc, encoded)
         c0, c1, r0, r1 = box
         part = np.zeros((r1 - r0, c1 - c0, 3), np.float32)
         for q in qposes:
             cv2.accumulate(self.render(q, box), part)
         acc = self.background().copy()
         acc[r0:r1, c0:c1] = part * (1.0 / len(qposes))
-        return self.develop(acc)
+        return self.develop(acc, encoded)
 
-    def develop(self, linear: np.ndarray) -> np.ndarray:
-        """What the webcam does to the light: lens, light, noise, 8 bits, JPEG (BGR out)."""
+    def develop(self, linear: np.ndarray, encoded: bool = False):
+        """What the webcam does to the light: lens, light, noise, 8 bits, JPEG (BGR out; or the
+        JPEG's bytes, as an MJPEG camera sends them)."""
         cv2, s = self.cv2, self.spec
         img = cv2.remap(linear, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
         cv2.multiply(img, self._light, dst=img)
@@ -279,6 +284,8 @@ class SimCamera:
         ok, buf = cv2.imencode(
             ".jpg", cv2.cvtColor(img, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, s.jpeg_quality]
         )
+        if encoded:
+            return buf.tobytes()
         return cv2.imdecode(buf, cv2.IMREAD_COLOR)
 
     def board_view(self, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
