@@ -332,3 +332,44 @@ def test_the_commands_simulate_calibrate_and_check(tmp_path):
     assert p.returncode == 0 and (tmp_path / "m.pdf").stat().st_size > 10_000
     p = cli("camera", "calibrate", "--images", str(tmp_path / "nothing"))
     assert p.returncode == 1 and "no such folder" in p.stderr
+
+
+@pytest.mark.render
+def test_the_simulated_board_camera_streams_to_a_tracker_on_its_own_thread(tmp_path):
+    """The MJPEG stream of `tensegrity sim board --camera` (a SimRobot's physics on the wall
+    clock behind it, as the board has), read by the tracker's capture thread."""
+    import time
+
+    from tensegrity.sim.robot import SimRobot
+    from tensegrity.sim.stream import WebcamStream
+    from tensegrity.trackers.camera import CameraTracker
+    from tensegrity.vision.locate import Locator
+    from tensegrity.vision.sources import MjpegSource
+
+    class Board:  # what the stream needs of sim/board.py's SimBoard: the robot, its lock
+        def __init__(self):
+            self.sim = SimRobot("intact", seed=0)
+            self.sim.place_for(0)
+            self.sim_lock = threading.RLock()
+
+        def advance(self):
+            pass  # the robot lies still
+
+    stream = WebcamStream(Board(), tmp_path / "camera.json", views=12).start()
+    try:
+        calib = calibration_mod.load(tmp_path / "camera.json")
+        assert calib.rms_px < 0.5
+        tracker = CameraTracker(
+            Locator(calib, stream.markers, FloorMarkers()), MjpegSource(stream.url), max_age_s=2.0
+        )
+        try:
+            tracker.before_trial()  # the floor, then the robot, from frames of the stream
+            p = tracker.pose()
+            assert abs(time.monotonic() - p.t_s) < 2.0  # the frames' own timestamps
+            assert abs(tracker.pose_at(p.t_s).x_cm - p.x_cm) < 1e-9
+            truth = stream.board.sim.markers()[:, :2].mean(0) * 100
+            assert np.hypot(p.x_cm - truth[0], p.y_cm - truth[1]) < 0.2  # cm
+        finally:
+            tracker.close()
+    finally:
+        stream.close()

@@ -95,6 +95,12 @@ def add_parser(sub) -> None:
         default=None,
         help="the simulator model (default: the current default)",
     )
+    sb.add_argument(
+        "--camera",
+        action="store_true",
+        help="also a simulated webcam over the robot, an MJPEG stream; the robot file's tracker "
+        "is then the camera (calibrated from rendered board views, camera.json beside it)",
+    )
     smap = simsub.add_parser(
         "map",
         help="write the simulated robot's speed landscape, a prior for learning (--prior FILE)",
@@ -229,20 +235,37 @@ def _board(args: argparse.Namespace) -> int:
     )
     port = args.listen.replace("tcp://", "socket://") if args.listen else board.device
     world = f"tcp://127.0.0.1:{board.world_port}"
+    stream = None
     try:
-        toml = _write_board_toml(args.toml, port, world, args)
+        camera = None
+        if args.camera:
+            from ..sim.stream import WebcamStream
+
+            calib = args.toml.parent / "camera.json"
+            print(
+                "camera: calibrating the simulated webcam from rendered board views ...", flush=True
+            )
+            stream = WebcamStream(board, calib).start()
+            camera = (stream.url, calib.name, stream.markers.pair_gap_mm)
+        toml = _write_board_toml(args.toml, port, world, args, camera)
     except BaseException:
+        if stream is not None:
+            stream.close()
         board.close()
         raise
     print(f"board: the firmware ({args.board}) on the simulated {args.variant} robot")
     print(f"connect: {port}")
     print(f"world: {world} (ground truth and placing the robot)")
+    if stream is not None:
+        print(f"camera: {stream.url} (MJPEG; the robot file's tracker)")
     print(f"wrote {toml}: learn with  tensegrity learn --robot {toml}", flush=True)
     try:
         board.serve()
     except KeyboardInterrupt:
         pass
     finally:
+        if stream is not None:
+            stream.close()
         board.close()
     return 0
 
@@ -250,7 +273,9 @@ def _board(args: argparse.Namespace) -> int:
 BOARD_TOML_MARK = "# written by tensegrity sim board"
 
 
-def _write_board_toml(path: Path, port: str, world: str, args: argparse.Namespace) -> Path:
+def _write_board_toml(
+    path: Path, port: str, world: str, args: argparse.Namespace, camera=None
+) -> Path:
     """The robot file for the board just started; one that sim board did not write is kept."""
     if path.exists():
         try:
@@ -266,10 +291,16 @@ def _write_board_toml(path: Path, port: str, world: str, args: argparse.Namespac
         f"{BOARD_TOML_MARK} ({args.variant} robot, seed {args.seed}); it is rewritten at "
         "each start\n"
         f'[robot]\nkind = "strut"\nport = "{port}"\n\n'
-        "# the simulator's ground truth; for the board's own odometry (IMU) instead, replace\n"
-        '# the two lines below with the one line: kind = "imu"\n'
-        f'[tracker]\nkind = "world"\nurl = "{world}"\n\n'
-        "# the simulator puts the robot back in place between trials\n"
+        + (
+            "# the simulator's ground truth; for the board's own odometry (IMU) instead, replace\n"
+            '# the two lines below with the one line: kind = "imu"\n'
+            f'[tracker]\nkind = "world"\nurl = "{world}"\n\n'
+            if camera is None
+            else "# the simulated webcam (tensegrity sim board --camera), seen by the tracker\n"
+            f'[tracker]\nkind = "camera"\ndevice = "{camera[0]}"\ncalibration = "{camera[1]}"\n'
+            f"pair_gap_mm = {camera[2]:g}\nmax_age_s = 1.0\n\n"
+        )
+        + "# the simulator puts the robot back in place between trials\n"
         f'[operator]\nkind = "world"\nurl = "{world}"\n'
     )
     try:

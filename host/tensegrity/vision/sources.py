@@ -122,7 +122,9 @@ class MjpegSource:
 
     live = True
 
-    def __init__(self, url: str, timeout_s: float = 2.0, clock=time.monotonic) -> None:
+    def __init__(
+        self, url: str, timeout_s: float = 2.0, clock=time.monotonic, read_timeout_s: float = 10.0
+    ) -> None:
         self.cv2 = load_cv2()
         self.url = url
         self.clock = clock
@@ -133,6 +135,7 @@ class MjpegSource:
             self.sock = socket.create_connection((u.hostname, u.port or 80), timeout=timeout_s)
         except OSError as e:
             raise VisionError(f"cannot connect to the camera stream {url}: {e}") from None
+        self.sock.settimeout(read_timeout_s)  # a stream silent this long has stopped
         self.file = self.sock.makefile("rb")
         path = u.path or "/"
         if u.query:
