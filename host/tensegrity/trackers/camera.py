@@ -27,6 +27,7 @@ import numpy as np
 from . import Pose, TrackingLost, wrap
 
 FLOOR_FRAMES = 15
+WAIT_S = 3.0  # how long a trial waits, before it starts, for the robot to be seen
 MOVED_FRAMES = 15
 MOVED_PX = 3.0
 
@@ -148,13 +149,36 @@ class CameraTracker:
         rest pose is the reference its turns are measured from."""
         self.wait_for_floor()
         self._reference = None
-        try:
-            self.pose()
-        except TrackingLost:
+        if not self._wait_for_robot(self.clock() - self.period_s, WAIT_S):
             return  # said when the trial asks for its start
         with self._cond:
             fix = self._poses[-1][1]
             self._reference = (fix.R, fix.yaw_rad)
+
+    def _wait_for_robot(self, since: float, timeout_s: float) -> bool:
+        """Until the robot is located in a frame exposed after `since` (the robot was just put
+        down: older frames saw it being moved, or not at all; a live camera's frames come a
+        few hundred ms late); False after timeout_s of frames (or of waiting) without it."""
+        deadline = time.monotonic() + timeout_s
+        frames0 = self.frames
+        with self._cond:
+            while self._error is None:
+                if self._poses and self._poses[-1][0] >= since:
+                    return True
+                if self.advance is not None:
+                    if (self.frames - frames0) * self.period_s > timeout_s:
+                        return False
+                    self._cond.release()
+                    try:
+                        self.advance(self.period_s)
+                    finally:
+                        self._cond.acquire()
+                    continue
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(remaining)
+            return False
 
     # poses out
     def _check(self) -> None:

@@ -249,6 +249,7 @@ class Locator:
         self._struts = StrutFitter(robot, calib)
         self.floor: Fit | None = None
         self._last_robot: tuple[float, Fit] | None = None
+        self._velocity = np.zeros(3)  # of the robot's centre in the camera's frame, m/s
         #: how long a pose may tell a lone card's two mirror poses apart, and how far the
         #: robot may have gone meanwhile
         self.memory_s = 0.5
@@ -272,7 +273,7 @@ class Locator:
         p, _ = cv2.projectPoints(ends, rvec, fit.t.reshape(3, 1), self.calib.K, self.calib.dist)
         p = p.reshape(-1, 2)
         h, w = frame.shape[:2]
-        pad = 40
+        pad = 60
         c0, r0 = max(0, int(p[:, 0].min()) - pad), max(0, int(p[:, 1].min()) - pad)
         c1, r1 = min(w, int(p[:, 0].max()) + pad), min(h, int(p[:, 1].max()) + pad)
         if c1 <= c0 or r1 <= r0:
@@ -289,12 +290,15 @@ class Locator:
         not seen."""
         if self.floor is None:
             return None
-        last = None
+        last, gap = None, 0.0
         if self._last_robot is not None and abs(t - self._last_robot[0]) <= self.memory_s:
-            last = self._last_robot[1]
+            last, gap = self._predict(t), abs(t - self._last_robot[0])
         prior = HeightPrior(self.floor.R, self.floor.t, self.robot.rest_height_m())
         blobs = self.feet(frame) if (frame is not None and last is not None) else None
-        fit = self._struts.fit(seen, prior, last, blobs=blobs)
+        # the feet are looked for within 10 px of where the last pose, carried on at its
+        # speed, puts them, and further after a longer gap (a slow camera, a missed frame)
+        gate = 10.0 * max(1.0, gap * 30.0) ** 0.5
+        fit = self._struts.fit(seen, prior, last, blobs=blobs, gate_px=gate)
         if fit is None:
             return None
         if (
@@ -303,8 +307,22 @@ class Locator:
             and np.linalg.norm(fit.t - last.t) > self.max_jump_m
         ):
             return None  # a lone card's pose that jumps: its mirror, most likely
+        if self._last_robot is not None and abs(t - self._last_robot[0]) <= self.memory_s:
+            self._velocity = (fit.t - self._last_robot[1].t) / max(t - self._last_robot[0], 1e-3)
+        else:
+            self._velocity = np.zeros(3)
         self._last_robot = (t, fit)
         return robot_on_floor(fit, self.floor, self.robot)
+
+    def _predict(self, t: float):
+        """The last pose, moved on at the speed between the last two to time t."""
+        from dataclasses import replace
+
+        t_last, fit = self._last_robot
+        speed = self._velocity
+        if not np.isfinite(speed).all() or np.linalg.norm(speed) > 0.5:
+            speed = np.zeros(3)  # no robot of ours goes half a metre a second
+        return replace(fit, t=fit.t + speed * (t - t_last))
 
     def floor_error_px(self, seen: dict[int, np.ndarray]) -> float | None:
         """How far the visible floor markers lie from where the held floor puts them (px)."""

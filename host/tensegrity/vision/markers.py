@@ -388,9 +388,12 @@ def write_sheet(
     return path
 
 
-def mass_g(robot: RobotMarkers, gsm: float = 250.0, glue_g: float = 0.1) -> float:
-    """What the cards add to the robot: six cards of `gsm` card stock and their glue."""
-    return 6 * ((robot.card_mm / 1000) ** 2 * gsm + glue_g)
+def mass_g(
+    robot: RobotMarkers, gsm: float = 250.0, post_g: float = 0.075, glue_g: float = 0.03
+) -> float:
+    """What the cards add to the robot: each card of `gsm` card stock, its post (a 15-mm length
+    of 2-mm carbon rod, 1.6 g/cm3) and glue."""
+    return len(robot.ids) * ((robot.card_mm / 1000) ** 2 * gsm + post_g + glue_g)
 
 
 __all__ = [

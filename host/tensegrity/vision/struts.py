@@ -264,9 +264,9 @@ class StrutFitter:
         best.sort(key=lambda b: b[0])
         return best[:2]
 
-    def _fit_with_feet(self, ids, seen, prior, last, blobs, max_rms_px):
+    def _fit_with_feet(self, ids, seen, prior, last, blobs, max_rms_px, gate_px=10.0):
         """From the last pose: the feet found near where it puts them, and the cards seen."""
-        feet = self.match_feet(blobs, last.R, last.t)
+        feet = self.match_feet(blobs, last.R, last.t, gate_px)
         if feet is None or len(feet[0]) + 2 * len(ids) < 4:
             return None
         struts = self._struts(ids)
@@ -333,10 +333,11 @@ class StrutFitter:
         last: StrutFit | None,
         max_rms_px: float = 2.5,
         blobs: np.ndarray | None = None,
+        gate_px: float = 10.0,
     ) -> StrutFit | None:
         ids = [i for i in self.model.cards if i in seen]
         if last is not None and blobs is not None:
-            fit = self._fit_with_feet(ids, seen, prior, last, blobs, max_rms_px)
+            fit = self._fit_with_feet(ids, seen, prior, last, blobs, max_rms_px, gate_px)
             if fit is not None:
                 return fit
         while ids:
