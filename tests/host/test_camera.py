@@ -24,6 +24,8 @@ from tensegrity.vision.markers import (  # noqa: E402
     write_sheet,
 )
 
+from tests.timing import scaled  # noqa: E402
+
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 ENV.setdefault("MUJOCO_GL", "egl")
 
@@ -194,6 +196,8 @@ def test_a_device_that_is_nothing_is_said(tmp_path):
 
     with pytest.raises(VisionError, match="no camera index"):
         open_source(str(tmp_path / "nothing"))
+    with pytest.raises(VisionError, match="cannot open the camera"):
+        open_source("/dev/video99")  # no such webcam here
     with pytest.raises(VisionError, match="http://"):
         from tensegrity.vision.sources import MjpegSource
 
@@ -276,7 +280,7 @@ def test_a_trial_through_the_camera_measures_what_the_robot_did(rig, tmp_path):
     n = 0
     while cap.read()[0]:
         n += 1
-    assert n >= 80  # the trial's frames, annotated, at 30 fps
+    assert n >= round(result.duration_s * 30) - 1  # the trial's frames, annotated, at 30 fps
 
 
 @pytest.mark.render
@@ -360,12 +364,15 @@ def test_the_simulated_board_camera_streams_to_a_tracker_on_its_own_thread(tmp_p
         calib = calibration_mod.load(tmp_path / "camera.json")
         assert calib.rms_px < 0.5
         tracker = CameraTracker(
-            Locator(calib, stream.markers, FloorMarkers()), MjpegSource(stream.url), max_age_s=2.0
+            Locator(calib, stream.markers, FloorMarkers()),
+            MjpegSource(stream.url),
+            max_age_s=scaled(2.0),
         )
         try:
+            tracker.wait_for_floor(scaled(20))  # a loaded machine renders slowly
             tracker.before_trial()  # the floor, then the robot, from frames of the stream
             p = tracker.pose()
-            assert abs(time.monotonic() - p.t_s) < 2.0  # the frames' own timestamps
+            assert abs(time.monotonic() - p.t_s) < scaled(2.0)  # the frames' own timestamps
             assert abs(tracker.pose_at(p.t_s).x_cm - p.x_cm) < 1e-9
             truth = stream.board.sim.markers()[:, :2].mean(0) * 100
             assert np.hypot(p.x_cm - truth[0], p.y_cm - truth[1]) < 0.2  # cm

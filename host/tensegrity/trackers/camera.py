@@ -27,7 +27,8 @@ import numpy as np
 from . import Pose, TrackingLost, wrap
 
 FLOOR_FRAMES = 15
-WAIT_S = 3.0  # how long a trial waits, before it starts, for the robot to be seen
+FLOOR_MIN_FRAMES = 5
+WAIT_S = 5.0  # how long a trial waits, before it starts, for the robot to be seen
 MOVED_FRAMES = 15
 MOVED_PX = 3.0
 
@@ -90,7 +91,7 @@ class CameraTracker:
         if self.frames == 0:
             self.locator.calib.check_frame(frame)
         seen = self.locator.detect(frame)
-        self._watch_floor(seen)
+        self._watch_floor(seen, t)
         fix = self.locator.locate(seen, t, frame)
         with self._cond:
             self.frames += 1
@@ -106,14 +107,18 @@ class CameraTracker:
         if self._recorder is not None:
             self._recorder.write(frame, seen, fix, self.locator)
 
-    def _watch_floor(self, seen: dict[int, np.ndarray]) -> None:
+    def _watch_floor(self, seen: dict[int, np.ndarray], t: float) -> None:
         loc = self.locator
         floor_ids = [i for i in loc.floor_markers.places if i in seen]
         if loc.floor is None:
             if floor_ids:
-                self._floor_views.append({i: seen[i] for i in floor_ids})
-            if len(self._floor_views) >= FLOOR_FRAMES:
-                loc.floor = _floor_from_views(loc, self._floor_views)
+                self._floor_views.append((t, {i: seen[i] for i in floor_ids}))
+            views = self._floor_views
+            # FLOOR_FRAMES frames, or fewer from a slow camera once a second has passed
+            if len(views) >= FLOOR_FRAMES or (
+                len(views) >= FLOOR_MIN_FRAMES and views[-1][0] - views[0][0] >= 1.0
+            ):
+                loc.floor = _floor_from_views(loc, [v for _, v in views])
                 self._floor_views = []
             return
         err = loc.floor_error_px(seen)
@@ -123,7 +128,7 @@ class CameraTracker:
             self._moved = 0
             self.camera_moves += 1
 
-    def wait_for_floor(self, timeout_s: float = 5.0) -> None:
+    def wait_for_floor(self, timeout_s: float = 10.0) -> None:
         """Until the floor is located (TrackingLost after timeout_s of frames without it)."""
         deadline = time.monotonic() + timeout_s
         frames0 = self.frames
