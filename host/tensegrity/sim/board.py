@@ -191,6 +191,13 @@ class SimBoard(VirtualBoard):
 
     def close(self) -> None:
         self._stop.set()
+        # the physics thread must be out of MuJoCo before anything is torn down: a daemon
+        # thread still stepping while the interpreter exits frees the model under it
+        if (
+            self._physics_thread.is_alive()
+            and self._physics_thread is not threading.current_thread()
+        ):
+            self._physics_thread.join(timeout=5.0)
         super().close()
         self.world.close()
 

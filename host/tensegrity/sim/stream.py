@@ -138,3 +138,5 @@ class WebcamStream:
             self._cond.notify_all()
         self.server.shutdown()
         self.server.server_close()
+        if self._render.is_alive():
+            self._render.join(timeout=10.0)  # out of MuJoCo and GL before the exit
