@@ -9,14 +9,12 @@ import subprocess
 import sys
 import threading
 
+import cv2  # the test extra installs opencv-python-headless: a missing one fails here
 import numpy as np
 import pytest
-
-cv2 = pytest.importorskip("cv2")
-
-from tensegrity.vision import VisionError  # noqa: E402
-from tensegrity.vision import calibration as calibration_mod  # noqa: E402
-from tensegrity.vision.markers import (  # noqa: E402
+from tensegrity.vision import VisionError
+from tensegrity.vision import calibration as calibration_mod
+from tensegrity.vision.markers import (
     CharucoSpec,
     FloorMarkers,
     RobotMarkers,
@@ -24,7 +22,7 @@ from tensegrity.vision.markers import (  # noqa: E402
     write_sheet,
 )
 
-from tests.timing import scaled  # noqa: E402
+from tests.timing import scaled
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 ENV.setdefault("MUJOCO_GL", "egl")

@@ -128,15 +128,18 @@ class CameraTracker:
             self._moved = 0
             self.camera_moves += 1
 
-    def wait_for_floor(self, timeout_s: float = 10.0) -> None:
-        """Until the floor is located (TrackingLost after timeout_s of frames without it)."""
+    def _wait(self, done, timeout_s: float) -> bool:
+        """Until done() (asked with the lock held) or the source fails; False after timeout_s
+        of frames when the simulation makes them (advance), else of the clock."""
         deadline = time.monotonic() + timeout_s
         frames0 = self.frames
         with self._cond:
-            while self.locator.floor is None and self._error is None:
+            while self._error is None:
+                if done():
+                    return True
                 if self.advance is not None:
                     if (self.frames - frames0) * self.period_s > timeout_s:
-                        break
+                        return False
                     self._cond.release()
                     try:
                         self.advance(self.period_s)
@@ -145,8 +148,14 @@ class CameraTracker:
                     continue
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    break
+                    return False
                 self._cond.wait(remaining)
+            return False
+
+    def wait_for_floor(self, timeout_s: float = 10.0) -> None:
+        """Until the floor is located (TrackingLost after timeout_s of frames without it)."""
+        self._wait(lambda: self.locator.floor is not None, timeout_s)
+        with self._cond:
             self._check()
 
     def before_trial(self) -> None:
@@ -164,26 +173,7 @@ class CameraTracker:
         """Until the robot is located in a frame exposed after `since` (the robot was just put
         down: older frames saw it being moved, or not at all; a live camera's frames come a
         few hundred ms late); False after timeout_s of frames (or of waiting) without it."""
-        deadline = time.monotonic() + timeout_s
-        frames0 = self.frames
-        with self._cond:
-            while self._error is None:
-                if self._poses and self._poses[-1][0] >= since:
-                    return True
-                if self.advance is not None:
-                    if (self.frames - frames0) * self.period_s > timeout_s:
-                        return False
-                    self._cond.release()
-                    try:
-                        self.advance(self.period_s)
-                    finally:
-                        self._cond.acquire()
-                    continue
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    return False
-                self._cond.wait(remaining)
-            return False
+        return self._wait(lambda: bool(self._poses) and self._poses[-1][0] >= since, timeout_s)
 
     # poses out
     def _check(self) -> None:
@@ -232,20 +222,12 @@ class CameraTracker:
     def pose_at(self, t: float) -> Pose:
         """The pose at time t (a gait's start or stop): between the frames either side of it,
         once a frame after t has come; TrackingLost if the robot was not seen near t."""
-        deadline = time.monotonic() + self.max_age_s + 1.0
+        came = self._wait(
+            lambda: self._last_t is not None and self._last_t >= t, self.max_age_s + 1.0
+        )
         with self._cond:
-            while self._error is None and (self._last_t is None or self._last_t < t):
-                if self.advance is not None:
-                    self._cond.release()
-                    try:
-                        self.advance(self.period_s)
-                    finally:
-                        self._cond.acquire()
-                    continue
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
-                    raise TrackingLost(f"no frame from the camera after t = {t:.3f} s")
-                self._cond.wait(remaining)
+            if not came and self._error is None:
+                raise TrackingLost(f"no frame from the camera after t = {t:.3f} s")
             self._check()
             before = after = None
             for tp, fix in reversed(self._poses):

@@ -90,90 +90,48 @@ class HeightPrior:
         return float(self.floor_R[:, 2] @ (t - self.floor_t))
 
 
-def _refine(obj, img, R, t, calib, prior: HeightPrior | None = None, iterations: int = 8):
-    """Gauss-Newton on the reprojection error (and the height prior), from (R, t)."""
+def _refine(obj, img, R, t, calib):
+    """Levenberg-Marquardt on the reprojection error, from (R, t)."""
     cv2 = load_cv2()
-    if prior is None:
-        rvec, tvec = cv2.Rodrigues(R)[0], t.reshape(3, 1).copy()
-        rvec, tvec = cv2.solvePnPRefineLM(obj, img, calib.K, calib.dist, rvec, tvec)
-        return _rodrigues(rvec), tvec.ravel()
-    x = np.r_[cv2.Rodrigues(R)[0].ravel(), t]
-    w = prior.px / prior.sigma
-    n = prior.floor_R[:, 2]
-    target = img.ravel()
-    for _ in range(iterations):
-        proj, jac = cv2.projectPoints(
-            obj, x[:3].reshape(3, 1), x[3:].reshape(3, 1), calib.K, calib.dist
-        )
-        r = np.r_[proj.ravel() - target, w * (prior.height(x[3:]) - prior.z0)]
-        J = np.vstack([jac[:, :6], np.r_[0.0, 0.0, 0.0, w * n]])
-        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
-        x = x + step
-        if np.abs(step).max() < 1e-9:
-            break
-    return _rodrigues(x[:3]), x[3:].copy()
-
-
-def _angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    c = (np.trace(Ra.T @ Rb) - 1) / 2
-    return math.acos(max(-1.0, min(1.0, c)))
+    rvec, tvec = cv2.Rodrigues(R)[0], t.reshape(3, 1).copy()
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, calib.K, calib.dist, rvec, tvec)
+    return _rodrigues(rvec), tvec.ravel()
 
 
 def fit_markers(
     layout: dict[int, np.ndarray],
     seen: dict[int, np.ndarray],
     calib: Calibration,
-    planar: bool = False,
-    last: Fit | None = None,
     max_rms_px: float = 2.5,
-    prior: HeightPrior | None = None,
 ) -> Fit | None:
-    """The rigid pose of the markers in layout (id -> corners in the object's frame) from the
-    ones seen; None if none is seen or no pose explains their corners within max_rms_px."""
+    """The rigid pose of coplanar markers (the floor's: layout is id -> corners in the plane's
+    frame) from the ones seen; None if none is seen or no pose explains their corners within
+    max_rms_px."""
     cv2 = load_cv2()
     ids = [i for i in layout if i in seen]
     while ids:
         obj = np.concatenate([layout[i] for i in ids]).astype(np.float64)
         img = np.concatenate([seen[i] for i in ids]).astype(np.float64)
-        candidates = []
-        if len(ids) == 1 or planar:
-            # planar points: IPPE's two mirror solutions, each refined
-            _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-                obj, img, calib.K, calib.dist, flags=cv2.SOLVEPNP_IPPE
-            )
-            candidates = [
-                (_rodrigues(r), np.asarray(t).ravel()) for r, t in zip(rvecs, tvecs, strict=False)
-            ]
-        else:
-            ok, rvec, tvec = cv2.solvePnP(obj, img, calib.K, calib.dist, flags=cv2.SOLVEPNP_SQPNP)
-            if ok:
-                candidates = [(_rodrigues(rvec), tvec.ravel())]
-            if last is not None:
-                candidates.append((last.R, last.t))
+        # planar points: IPPE's two mirror solutions, each refined, the better kept
+        _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            obj, img, calib.K, calib.dist, flags=cv2.SOLVEPNP_IPPE
+        )
         scored = []
-        for R, t in candidates:
+        for r, t in zip(rvecs, tvecs, strict=False):
+            R, t = _rodrigues(r), np.asarray(t).ravel()
             if t[2] <= 0:
                 continue  # behind the camera
-            R, t = _refine(obj, img, R, t, calib, prior)
+            R, t = _refine(obj, img, R, t, calib)
             err = _rms(obj, img, R, t, calib)
-            cost = float(np.mean(err**2))
-            if prior is not None:
-                cost += ((prior.height(t) - prior.z0) / prior.sigma * prior.px) ** 2 / len(err)
-            scored.append((math.sqrt(cost), R, t, err))
+            scored.append((float(np.sqrt(np.mean(err**2))), R, t, err))
         if not scored:
             return None
-        scored.sort(key=lambda s: s[0])
-        if len(scored) > 1 and last is not None and scored[1][0] < 2.0 * scored[0][0]:
-            # two poses explain the corners about equally (a lone card): the one nearer the
-            # last pose
-            scored.sort(key=lambda s: _angle(s[1], last.R))
-        _, R, t, err = scored[0]
-        rms = float(np.sqrt(np.mean(err**2)))
-        per_marker = np.sqrt((err.reshape(-1, 4) ** 2).mean(1))
+        rms, R, t, err = min(scored, key=lambda s: s[0])
         if rms <= max_rms_px:
             return Fit(R, t, rms, tuple(ids))
         if len(ids) < 2:
             return None
+        per_marker = np.sqrt((err.reshape(-1, 4) ** 2).mean(1))
         ids.pop(int(np.argmax(per_marker)))  # the marker that disagrees most goes; fit again
     return None
 
@@ -259,7 +217,7 @@ class Locator:
         return self.detector.detect(frame)
 
     def fit_floor(self, seen: dict[int, np.ndarray]) -> Fit | None:
-        return fit_markers(self._floor_layout, seen, self.calib, planar=True)
+        return fit_markers(self._floor_layout, seen, self.calib)
 
     def feet(self, frame: np.ndarray) -> np.ndarray | None:
         """The bright round blobs near where the last pose puts the robot: its white feet on a
