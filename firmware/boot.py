@@ -47,3 +47,23 @@ def _finish_update():
 
 
 _finish_update()
+
+
+def _keep_watchdog():
+    # from here to the firmware's own feeding, and at the REPL after any soft reset, a timer
+    # feeds the watchdog (strut/watchdog.py); in maintenance mode nothing starts it
+    if _exists("maintenance"):
+        return
+    import sys
+
+    path = "strut" if sys.platform == "linux" else "/strut"
+    if path not in sys.path:
+        sys.path.append(path)
+    try:
+        import watchdog
+    except ImportError:
+        return  # no firmware there yet
+    watchdog.keep_fed()
+
+
+_keep_watchdog()

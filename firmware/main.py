@@ -3,7 +3,9 @@
 # case it stays in the REPL with neither the app nor the watchdog running.
 import sys
 
-sys.path.append("strut" if sys.platform == "linux" else "/strut")
+_path = "strut" if sys.platform == "linux" else "/strut"
+if _path not in sys.path:
+    sys.path.append(_path)
 
 
 def _maintenance():

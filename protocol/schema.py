@@ -5,7 +5,7 @@
 # (the same file, copied to the board by `tensegrity flash`). See SPEC.md beside this file.
 
 VERSION = 1  # the wire version, byte 0 of every packet
-PROTOCOL_MINOR = 1  # SPEC.md's revision: 1.1 (told in the identity message)
+PROTOCOL_MINOR = 2  # SPEC.md's revision: 1.2 (told in the identity message)
 
 # header: version, flags, seq, msg id, payload length; then payload; then (signed frames) the
 # signature trailer; then CRC-32 (LE) as the last 4 bytes
@@ -56,6 +56,7 @@ FAULT_BROWN_OUT = 5
 FAULT_MOTOR = 6
 FAULT_TASK = 7
 FAULT_AUTH = 8
+FAULT_RESET = 9
 FAULTS = {
     1: "link lost: no valid command or heartbeat within the timeout; motors stopped",
     2: "the board was reset by its hardware watchdog",
@@ -65,6 +66,7 @@ FAULTS = {
     6: "motor driver fault",
     7: "a firmware task failed: motors stopped, the task restarted (detail: which task)",
     8: "commands refused: not signed, wrongly signed or replayed (detail: how many so far)",
+    9: "the board restarted unexpectedly (detail: reset cause, and 1 + the task it gave up on)",
 }
 
 # A message: (id, name, direction, fields, tail)
@@ -76,83 +78,125 @@ S16 = 32767  # speeds: -1..1 as -32767..32767 (0 is stopped; the paper's v = (s 
 
 MESSAGES = (
     # host to board
-    (0x01, "set_speeds", "h2b", (
-        ("m1", "h", 1.0 / S16, -S16, S16, "1"),
-        ("m2", "h", 1.0 / S16, -S16, S16, "1"),
-        ("m3", "h", 1.0 / S16, -S16, S16, "1"),
-        ("ttl_ms", "H", 1, 0, 60000, "ms"),
-    ), None),
+    (
+        0x01,
+        "set_speeds",
+        "h2b",
+        (
+            ("m1", "h", 1.0 / S16, -S16, S16, "1"),
+            ("m2", "h", 1.0 / S16, -S16, S16, "1"),
+            ("m3", "h", 1.0 / S16, -S16, S16, "1"),
+            ("ttl_ms", "H", 1, 0, 60000, "ms"),
+        ),
+        None,
+    ),
     (0x02, "stop", "h2b", (), None),
-    (0x03, "heartbeat", "h2b", (
-        ("host_ms", "I", 1, 0, 0xFFFFFFFF, "ms"),
-    ), None),
+    (0x03, "heartbeat", "h2b", (("host_ms", "I", 1, 0, 0xFFFFFFFF, "ms"),), None),
     (0x04, "get_info", "h2b", (), None),
-    (0x05, "set_config", "h2b", (
-        ("telemetry_hz", "H", 1, 0, 500, "Hz"),
-        ("kick_ms", "H", 1, 0, 1000, "ms"),
-        ("kick_threshold", "B", 1.0 / 127, 0, 127, "1"),
-        ("accel_range", "B", 1, 0, 3, "code"),
-        ("gyro_range", "B", 1, 0, 3, "code"),
-        ("link_timeout_ms", "H", 1, 50, 250, "ms"),
-    ), None),
-    (0x06, "calibrate_imu", "h2b", (
-        ("samples", "H", 1, 1, 2000, "1"),
-    ), None),
+    (
+        0x05,
+        "set_config",
+        "h2b",
+        (
+            ("telemetry_hz", "H", 1, 0, 500, "Hz"),
+            ("kick_ms", "H", 1, 0, 1000, "ms"),
+            ("kick_threshold", "B", 1.0 / 127, 0, 127, "1"),
+            ("accel_range", "B", 1, 0, 3, "code"),
+            ("gyro_range", "B", 1, 0, 3, "code"),
+            ("link_timeout_ms", "H", 1, 50, 250, "ms"),
+        ),
+        None,
+    ),
+    (0x06, "calibrate_imu", "h2b", (("samples", "H", 1, 1, 2000, "1"),), None),
     (0x07, "reset_odometry", "h2b", (), None),
     (0x08, "maintenance", "h2b", (), None),
     # board to host
-    (0x80, "ack", "b2h", (
-        ("acked_seq", "B", 1, 0, 255, "1"),
-        ("acked_id", "B", 1, 0, 255, "1"),
-    ), None),
-    (0x81, "nack", "b2h", (
-        ("acked_seq", "B", 1, 0, 255, "1"),
-        ("acked_id", "B", 1, 0, 255, "1"),
-        ("error", "B", 1, 0, 255, "code"),
-    ), None),
-    (0x82, "telemetry", "b2h", (
-        ("board_ms", "I", 1, 0, 0xFFFFFFFF, "ms"),
-        ("ax", "h", 0.001, -32768, 32767, "g"),
-        ("ay", "h", 0.001, -32768, 32767, "g"),
-        ("az", "h", 0.001, -32768, 32767, "g"),
-        ("gx", "h", 0.001, -32768, 32767, "rad/s"),
-        ("gy", "h", 0.001, -32768, 32767, "rad/s"),
-        ("gz", "h", 0.001, -32768, 32767, "rad/s"),
-        ("roll", "h", 0.0001, -31416, 31416, "rad"),
-        ("pitch", "h", 0.0001, -31416, 31416, "rad"),
-        ("yaw", "h", 0.0001, -31416, 31416, "rad"),
-        ("odo_x", "h", 0.0001, -32768, 32767, "m"),
-        ("odo_y", "h", 0.0001, -32768, 32767, "m"),
-        ("m1", "b", 1.0 / 127, -127, 127, "1"),
-        ("m2", "b", 1.0 / 127, -127, 127, "1"),
-        ("m3", "b", 1.0 / 127, -127, 127, "1"),
-        ("battery", "B", 0.02, 0, 255, "V"),
-        ("dropped", "B", 1, 0, 255, "1"),
-        ("watchdog", "B", 1, 0, 255, "1"),
-    ), None),
-    (0x83, "info", "b2h", (
-        ("protocol", "B", 1, 0, 255, "1"),
-        ("fw_major", "B", 1, 0, 255, "1"),
-        ("fw_minor", "B", 1, 0, 255, "1"),
-        ("fw_patch", "B", 1, 0, 255, "1"),
-        ("n_motors", "B", 1, 0, 8, "1"),
-        ("board_id", "Q", 1, 0, 0xFFFFFFFFFFFFFFFF, "1"),
-    ), ("board", 32, "ascii")),
-    (0x84, "fault", "b2h", (
-        ("code", "B", 1, 0, 255, "code"),
-        ("board_ms", "I", 1, 0, 0xFFFFFFFF, "ms"),
-        ("detail", "H", 1, 0, 65535, "1"),
-    ), None),
-    (0x85, "log", "b2h", (
-        ("level", "B", 1, 0, 255, "code"),
-    ), ("text", 200, "utf8")),
-    (0x86, "identity", "b2h", (
-        ("protocol_minor", "B", 1, 0, 255, "1"),
-        ("schema_hash", "I", 1, 0, 0xFFFFFFFF, "1"),
-        ("signing", "B", 1, 0, 255, "code"),
-        ("auth_refused", "H", 1, 0, 65535, "1"),
-        ("counter_floor", "Q", 1, 0, 0xFFFFFFFFFFFF, "1"),
-    ), None),
+    (
+        0x80,
+        "ack",
+        "b2h",
+        (
+            ("acked_seq", "B", 1, 0, 255, "1"),
+            ("acked_id", "B", 1, 0, 255, "1"),
+        ),
+        None,
+    ),
+    (
+        0x81,
+        "nack",
+        "b2h",
+        (
+            ("acked_seq", "B", 1, 0, 255, "1"),
+            ("acked_id", "B", 1, 0, 255, "1"),
+            ("error", "B", 1, 0, 255, "code"),
+        ),
+        None,
+    ),
+    (
+        0x82,
+        "telemetry",
+        "b2h",
+        (
+            ("board_ms", "I", 1, 0, 0xFFFFFFFF, "ms"),
+            ("ax", "h", 0.001, -32768, 32767, "g"),
+            ("ay", "h", 0.001, -32768, 32767, "g"),
+            ("az", "h", 0.001, -32768, 32767, "g"),
+            ("gx", "h", 0.001, -32768, 32767, "rad/s"),
+            ("gy", "h", 0.001, -32768, 32767, "rad/s"),
+            ("gz", "h", 0.001, -32768, 32767, "rad/s"),
+            ("roll", "h", 0.0001, -31416, 31416, "rad"),
+            ("pitch", "h", 0.0001, -31416, 31416, "rad"),
+            ("yaw", "h", 0.0001, -31416, 31416, "rad"),
+            ("odo_x", "h", 0.0001, -32768, 32767, "m"),
+            ("odo_y", "h", 0.0001, -32768, 32767, "m"),
+            ("m1", "b", 1.0 / 127, -127, 127, "1"),
+            ("m2", "b", 1.0 / 127, -127, 127, "1"),
+            ("m3", "b", 1.0 / 127, -127, 127, "1"),
+            ("battery", "B", 0.02, 0, 255, "V"),
+            ("dropped", "B", 1, 0, 255, "1"),
+            ("watchdog", "B", 1, 0, 255, "1"),
+        ),
+        None,
+    ),
+    (
+        0x83,
+        "info",
+        "b2h",
+        (
+            ("protocol", "B", 1, 0, 255, "1"),
+            ("fw_major", "B", 1, 0, 255, "1"),
+            ("fw_minor", "B", 1, 0, 255, "1"),
+            ("fw_patch", "B", 1, 0, 255, "1"),
+            ("n_motors", "B", 1, 0, 8, "1"),
+            ("board_id", "Q", 1, 0, 0xFFFFFFFFFFFFFFFF, "1"),
+        ),
+        ("board", 32, "ascii"),
+    ),
+    (
+        0x84,
+        "fault",
+        "b2h",
+        (
+            ("code", "B", 1, 0, 255, "code"),
+            ("board_ms", "I", 1, 0, 0xFFFFFFFF, "ms"),
+            ("detail", "H", 1, 0, 65535, "1"),
+        ),
+        None,
+    ),
+    (0x85, "log", "b2h", (("level", "B", 1, 0, 255, "code"),), ("text", 200, "utf8")),
+    (
+        0x86,
+        "identity",
+        "b2h",
+        (
+            ("protocol_minor", "B", 1, 0, 255, "1"),
+            ("schema_hash", "I", 1, 0, 0xFFFFFFFF, "1"),
+            ("signing", "B", 1, 0, 255, "code"),
+            ("auth_refused", "H", 1, 0, 65535, "1"),
+            ("counter_floor", "Q", 1, 0, 0xFFFFFFFFFFFF, "1"),
+        ),
+        None,
+    ),
 )
 
 

@@ -29,19 +29,51 @@ _FAULT = const(0x84)
 _LOG = const(0x85)
 _IDENTITY = const(0x86)
 _TELEMETRY_FRAME = const(43)  # bytes on the wire: 32 payload + 11 (SPEC.md 2)
+# at most this many reads of rx (64 bytes each) per poll: 64 KB/s at a 2-ms poll, more than
+# any of the links carries, and a bounded time before telemetry and the watchdog run again
+_READS_PER_POLL = const(2)
+# the link-loss stop fires this much before link_timeout_ms, so that with the poll period and
+# the other tasks' turns it is never later than link_timeout_ms (SPEC.md 4)
+_STOP_EARLY_MS = const(6)
 
-_NACK_FOR = {C_VERSION: schema.ERR_VERSION, C_FLAGS: schema.ERR_FLAGS,
-             C_UNKNOWN: schema.ERR_UNKNOWN_MSG, C_LENGTH: schema.ERR_BAD_LENGTH,
-             C_RANGE: schema.ERR_OUT_OF_RANGE}
+_NACK_FOR = {
+    C_VERSION: schema.ERR_VERSION,
+    C_FLAGS: schema.ERR_FLAGS,
+    C_UNKNOWN: schema.ERR_UNKNOWN_MSG,
+    C_LENGTH: schema.ERR_BAD_LENGTH,
+    C_RANGE: schema.ERR_OUT_OF_RANGE,
+}
+
+
+def _to_127(m):
+    """A motor's speed, raw -32767..32767, at telemetry's scale 1/127: round(m / 32767 * 127)
+    with halves away from zero (SPEC.md 5), exactly, in small integers."""
+    q = (abs(m) * 254 + 32767) // 65534
+    return -q if m < 0 else q
+
 
 #: the supervised tasks, as fault FAULT_TASK numbers them in its detail
 TASKS = ("link", "imu", "telemetry", "watchdog")
 
 
 class Board:
-    def __init__(self, link, motors, imu=None, odometry=None, battery=None, board_id=0,
-                 name="strut", link_timeout_ms=250, telemetry_hz=50, low_battery_v=0.0,
-                 default_ttl_ms=10000, boot_fault=0, reboot=None, auth=None):
+    def __init__(
+        self,
+        link,
+        motors,
+        imu=None,
+        odometry=None,
+        battery=None,
+        board_id=0,
+        name="strut",
+        link_timeout_ms=250,
+        telemetry_hz=50,
+        low_battery_v=0.0,
+        default_ttl_ms=10000,
+        boot_fault=0,
+        reboot=None,
+        auth=None,
+    ):
         self.link = link  # .readinto(buf) -> n or None; .write(buf, n); .new_session()
         self.motors = motors
         self.imu = imu
@@ -61,8 +93,12 @@ class Board:
         self.battery_v = 0.0
         self._battery_raw = 0  # in telemetry units (0.02 V): no float per frame
         # what set_config may change; each new session starts from these again
-        self._session_defaults = (telemetry_hz, motors.kick_ms, motors.kick_threshold,
-                                  link_timeout_ms)
+        self._session_defaults = (
+            telemetry_hz,
+            motors.kick_ms,
+            motors.kick_threshold,
+            link_timeout_ms,
+        )
         self.telemetry_hz = telemetry_hz
         self.link_timeout_ms = link_timeout_ms
         self.last_command_ms = None
@@ -72,10 +108,12 @@ class Board:
         self._interruptible = None
         self._battery_check_ms = None
         # faults the host may have missed (a reset cause, a link loss), told to the next session
-        self.pending = [(boot_fault, 0, 0)] if boot_fault else []
+        self.pending = [(boot_fault[0], 0, boot_fault[1])] if boot_fault else []
         self.calib_seq = -1  # seq of the calibrate_imu being carried out, answered when done
         self.reboot = reboot  # callable: into maintenance mode (main.py gives it)
         self.reboot_at = None
+        self._imu_down = False
+        self.gave_up = None  # the task run() gave up on, if it did
         self.auth = auth  # auth.Auth with the board's key, or None: unsigned commands (1.0)
         # the answer given to the command last acted on (0: ack, else the nack's error), so
         # that a retry of it gets the same answer (SPEC.md 4)
@@ -235,12 +273,19 @@ class Board:
         """The telemetry period: 1/telemetry_hz, or longer where the link cannot carry it."""
         return max(1000 // self.telemetry_hz, self.telemetry_min_ms)
 
-    def calibration_done(self, ok):
-        """The IMU task finished (ok) or failed the calibration: answer its command."""
+    def calibration_done(self, ok, why=None):
+        """The IMU task finished (ok) or failed the calibration: answer its command. A failed
+        calibration is cancelled: none of its samples reach the bias, which stays that of the
+        last calibration that completed (none: no bias), and a log line says so."""
         seq, self.calib_seq = self.calib_seq, -1
+        if not ok and self.imu is not None:
+            self.imu.cancel_calibration()
         if seq >= 0:
-            self._answer(ok, seq, _CALIBRATE_IMU, 0 if ok else schema.ERR_IMU,
-                         record=seq == self.filter.last)
+            self._answer(
+                ok, seq, _CALIBRATE_IMU, 0 if ok else schema.ERR_IMU, record=seq == self.filter.last
+            )
+            if not ok:
+                self.log(3, "IMU calibration failed (%s): the gyro bias is unchanged" % why)
 
     def new_session(self):
         """Another host (or this one again) took the link: its gait is not ours to keep, and
@@ -263,33 +308,41 @@ class Board:
     def poll(self, now_ms):
         """Read what the link has, then apply the time rules (link loss, time-to-live, kicks)."""
         self.now_ms = now_ms
-        if self.link.new_session():
+        if self.link.new_session():  # a new TCP host: its numbering starts afresh (SPEC.md 4)
             self.new_session()
-        while True:
+            self.filter.last = -1
+        for _ in range(_READS_PER_POLL):  # bounded: a flood of frames must not starve the rest
             n = self.link.readinto(self.rx)
             if not n:
                 break
             self.codec.feed(self.rx, n)
         if self.running():
-            quiet = (self.last_command_ms is None
-                     or ticks_diff(now_ms, self.last_command_ms) > self.link_timeout_ms)
+            # stopped by link_timeout_ms after the last acked command arrived, at the latest:
+            # the check runs every poll (2 ms), so it fires up to _STOP_EARLY_MS before that
+            quiet = (
+                self.last_command_ms is None
+                or ticks_diff(now_ms, self.last_command_ms) >= self.link_timeout_ms - _STOP_EARLY_MS
+            )
             if quiet:
                 self.stop()
                 self.link_losses += 1
                 self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms)
                 if len(self.pending) < 4:  # the host is likely gone: tell the next one too
-                    self.pending.append((schema.FAULT_LINK_LOST, now_ms & 0x3FFFFFFF,
-                                         self.link_timeout_ms))
+                    self.pending.append(
+                        (schema.FAULT_LINK_LOST, now_ms & 0x3FFFFFFF, self.link_timeout_ms)
+                    )
             elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:
                 self.stop()
-        if self.battery is not None and (self._battery_check_ms is None or ticks_diff(
-                now_ms, self._battery_check_ms) >= 1000):
+        if self.battery is not None and (
+            self._battery_check_ms is None or ticks_diff(now_ms, self._battery_check_ms) >= 1000
+        ):
             self._check_battery(now_ms)
         self.motors.update(now_ms)
         set_interrupt = getattr(self.link, "set_interrupt", None)
         if set_interrupt is not None:
-            idle = not self.running() and (self.last_frame_ms is None or ticks_diff(
-                now_ms, self.last_frame_ms) > 1000)
+            idle = not self.running() and (
+                self.last_frame_ms is None or ticks_diff(now_ms, self.last_frame_ms) > 1000
+            )
             if idle != self._interruptible:
                 self._interruptible = idle
                 set_interrupt(idle)
@@ -332,9 +385,9 @@ class Board:
         else:
             v[7] = v[8] = v[9] = v[10] = v[11] = 0
         m = self.motors.now
-        v[12] = m[0] * 127 // 32767
-        v[13] = m[1] * 127 // 32767
-        v[14] = m[2] * 127 // 32767
+        v[12] = _to_127(m[0])
+        v[13] = _to_127(m[1])
+        v[14] = _to_127(m[2])
         v[15] = self._battery_raw
         v[16] = (self.codec.counters[1] + self.codec.counters[3]) & 0xFF
         v[17] = self.link_losses & 0xFF
@@ -349,15 +402,43 @@ class Board:
             self.calibration_done(True)
         odo = self.odometry
         if odo is not None:
-            odo.update(imu.accel_mg(0), imu.accel_mg(1), imu.accel_mg(2), imu.gyro_mrad_s(0),
-                       imu.gyro_mrad_s(1), imu.gyro_mrad_s(2), dt_us)
+            odo.update(
+                imu.accel_mg(0),
+                imu.accel_mg(1),
+                imu.accel_mg(2),
+                imu.gyro_mrad_s(0),
+                imu.gyro_mrad_s(1),
+                imu.gyro_mrad_s(2),
+                dt_us,
+            )
+
+    def imu_failed(self, error):
+        """The IMU stopped answering or converting: motors off, a calibration under way fails,
+        the host told (fault 3, then a log line); imu_recover() brings it back."""
+        self.stop()
+        if self._calibrating():
+            self.calibration_done(False, "IMU error")
+        self.fault(schema.FAULT_IMU)
+        self.log(3, "IMU: %s" % (error,))
+        self._imu_down = True
+
+    def imu_recover(self):
+        """Initialise the IMU again (wake it, write its configuration): True once it answers."""
+        try:
+            self.imu.init()
+        except OSError:
+            return False
+        if self._imu_down:
+            self._imu_down = False
+            self.log(1, "IMU: initialised again")
+        return True
 
     def task_failed(self, index, error):
         """A task raised: motors off, the host told (fault, then a log line with the error)."""
         self.stop()
-        if self._calibrating():
-            self.calibration_done(False)
         try:
+            if self._calibrating():
+                self.calibration_done(False, "%s task failed" % TASKS[index])
             self.fault(schema.FAULT_TASK, index)
             self.log(3, "%s task: %s: %s" % (TASKS[index], type(error).__name__, error))
         except Exception:  # the link itself may be what failed: the motors are off anyway
@@ -386,12 +467,10 @@ async def run(board, wdt=None, imu_rate_hz=200, max_failures=10):
             if board.imu is not None:
                 try:
                     board.imu_step(dt)
-                except OSError:
-                    board.stop()
-                    if board._calibrating():
-                        board.calibration_done(False)
-                    board.fault(schema.FAULT_IMU)
-                    await asyncio.sleep_ms(500)
+                except OSError as e:  # off the bus, or asleep after a brown-out: wake it
+                    board.imu_failed(e)
+                    while not board.imu_recover():
+                        await asyncio.sleep_ms(500)
                     last = ticks_us()
 
     async def telemetry_task():
@@ -418,11 +497,16 @@ async def run(board, wdt=None, imu_rate_hz=200, max_failures=10):
                 board.task_failed(index, e)
                 failures = failures + 1 if ticks_diff(ticks_ms(), started) < 5000 else 1
                 if failures >= max_failures:
+                    board.gave_up = index  # main resets the board and tells the next host
                     raise
                 await asyncio.sleep_ms(100)
 
     try:
-        await asyncio.gather(supervised(0, link_task), supervised(1, imu_task),
-                             supervised(2, telemetry_task), supervised(3, watchdog_task))
+        await asyncio.gather(
+            supervised(0, link_task),
+            supervised(1, imu_task),
+            supervised(2, telemetry_task),
+            supervised(3, watchdog_task),
+        )
     finally:
         board.stop()

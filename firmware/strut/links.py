@@ -1,10 +1,17 @@
 # The byte links the framed protocol travels over: UART (serial radios), USB CDC (stdio), TCP.
 # Each has readinto(buf) -> bytes read or None (never blocks), write(buf, n), and
 # new_session() -> True once after another host has connected (TCP). Nothing allocates per
-# frame: writes pass (buf, n) to the stream, polls use ipoll.
+# frame: writes pass (buf, n) to the stream, polls use ipoll. No write blocks: a frame the link
+# cannot take now is dropped whole (counted in `dropped`; the board never retries, and the host
+# sees the gap in the board's seq), so that a host that stops reading stalls no task.
 
 
 class UartLink:
+    """A UART: its transmit never waits on the far end (a serial radio or a USB bridge takes
+    every byte at the baud rate), and telemetry is capped to what the baud rate carries."""
+
+    dropped = 0
+
     def __init__(self, uart, baud=0):
         self.uart = uart
         self.bytes_per_s = baud // 10  # 8N1: what the board may send, for the telemetry cap
@@ -45,7 +52,12 @@ class StdioLink:
         self._out = sys.stdout.buffer
         self._poll = select.poll()
         self._poll.register(sys.stdin, select.POLLIN)
+        # USB CDC: a host that keeps the port open but stops reading fills the device's FIFO,
+        # and a write then waits (MicroPython's ports block, some with a timeout)
+        self._wpoll = select.poll()
+        self._wpoll.register(sys.stdout, select.POLLOUT)
         self._one = bytearray(1)
+        self.dropped = 0
 
     def set_interrupt(self, on):
         """The REPL's knock stops the firmware (for mpremote) only while no host is talking
@@ -74,7 +86,11 @@ class StdioLink:
         return n or None
 
     def write(self, buf, n):
-        self._out.write(buf, n)
+        for _, event in self._wpoll.ipoll(0):
+            if event & 4:  # select.POLLOUT: room in the FIFO
+                self._out.write(buf, n)
+                return
+        self.dropped += 1
 
     def new_session(self):
         return False
@@ -99,6 +115,12 @@ class TcpLink:
         self._poll.register(self.server, select.POLLIN)
         self.conn = None
         self._new = False
+        # a non-blocking socket may take part of a frame (lwIP's send buffer): the rest waits
+        # here and goes first next time, so that the stream stays whole
+        self._rest = bytearray(300)
+        self._rest_at = 0
+        self._rest_n = 0
+        self.dropped = 0
 
     def _accept(self):
         for _ in self._poll.ipoll(0):
@@ -110,6 +132,7 @@ class TcpLink:
             if self.conn is not None:
                 self.conn.close()
             self.conn = conn
+            self._rest_n = 0  # the rest of a frame to the old host is not the new one's
             self._new = True
 
     def new_session(self):
@@ -135,7 +158,24 @@ class TcpLink:
         if self.conn is None:
             return
         try:
-            self.conn.write(buf, n)
+            if self._rest_n:
+                k = self.conn.write(self._rest, self._rest_at, self._rest_n)
+                if k:
+                    self._rest_at += k
+                    self._rest_n -= k
+                if self._rest_n:
+                    self.dropped += 1  # still full: this frame goes whole or not at all
+                    return
+            k = self.conn.write(buf, n)  # None: the socket took nothing (EAGAIN)
         except OSError:
             self.conn.close()
             self.conn = None
+            return
+        if k is None:
+            self.dropped += 1
+        elif k < n:
+            rest = self._rest
+            for i in range(k, n):  # rare: no allocation, and the frame stays whole
+                rest[i - k] = buf[i]
+            self._rest_at = 0
+            self._rest_n = n - k

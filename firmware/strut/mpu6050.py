@@ -15,30 +15,45 @@ _CHIP_ID = const(0x68)
 # full-scale codes 0..3: accelerometer 2/4/8/16 g, gyroscope 250/500/1000/2000 deg/s
 _ACCEL_LSB_PER_G = (16384, 8192, 4096, 2048)
 _GYRO_LSB_PER_DPS_X10 = (1310, 655, 328, 164)
+#: repeats of one sample in a row that mean the chip stopped converting
+STUCK = const(10)
 
 
 class MPU6050:
     def __init__(self, i2c, address=0x68, accel_range=2, gyro_range=2, rate_hz=200):
-        self.i2c = i2c
-        self.address = address
-        self._buf = bytearray(14)
-        self._one = bytearray(1)
-        chip = self._read_reg(_WHO_AM_I)
-        if chip != _CHIP_ID:
-            raise OSError("MPU-6050 not found at 0x%02x (WHO_AM_I 0x%02x, expected 0x68)"
-                          % (address, chip))
-        self._write_reg(_PWR_MGMT_1, 0x01)  # wake, clock from the X gyro PLL
-        self._write_reg(_CONFIG, 0x03)  # DLPF 44 Hz: 1 kHz internal rate
         if not 4 <= rate_hz <= 1000:
             raise ValueError("rate_hz must be in 4..1000")
-        self._write_reg(_SMPLRT_DIV, 1000 // rate_hz - 1)
-        self.bias = [0, 0, 0]  # gyro bias, raw counts
+        self.i2c = i2c
+        self.address = address
+        self.rate_hz = rate_hz
+        self._buf = bytearray(14)
+        self._prev = bytearray(14)  # the sample before: a chip that repeats itself is stuck
+        self._same = 0  # samples in a row equal to the one before
+        self._one = bytearray(1)
+        self.bias = [0, 0, 0]  # gyro bias, raw counts (of the last calibration that completed)
         self.raw = [0] * 7  # ax ay az temp gx gy gz, raw counts
-        self.set_ranges(accel_range, gyro_range)
+        self.accel_range = accel_range
+        self.gyro_range = gyro_range
         self._cal_left = 0  # samples still to average for the gyro bias
         self.calibrating = False
         self._cal_n = 0
         self._cal_sum = [0, 0, 0]
+        self.init()
+
+    def init(self):
+        """Wake the chip and write its configuration: at start, and again after it failed (a
+        brown-out leaves an MPU-6050 asleep, its data registers reading 0: register map 4.28)."""
+        chip = self._read_reg(_WHO_AM_I)
+        if chip != _CHIP_ID:
+            raise OSError(
+                "MPU-6050 not found at 0x%02x (WHO_AM_I 0x%02x, expected 0x68)"
+                % (self.address, chip)
+            )
+        self._write_reg(_PWR_MGMT_1, 0x01)  # wake, clock from the X gyro PLL
+        self._write_reg(_CONFIG, 0x03)  # DLPF 44 Hz: 1 kHz internal rate
+        self._write_reg(_SMPLRT_DIV, 1000 // self.rate_hz - 1)
+        self.set_ranges(self.accel_range, self.gyro_range)
+        self._same = 0
 
     def _read_reg(self, reg):
         self.i2c.readfrom_mem_into(self.address, reg, self._one)
@@ -64,9 +79,22 @@ class MPU6050:
         """One sample into self.raw (gyro bias removed); no allocation.
 
         While a calibration runs, each sample also goes to the bias average; `calibrating`
-        turns False when the new bias is in place."""
-        self.i2c.readfrom_mem_into(self.address, _ACCEL_XOUT_H, self._buf)
-        b = self._buf
+        turns False when the new bias is in place. Raises OSError for a chip that no longer
+        converts: the same 14 bytes read again `STUCK` times in a row (asleep: all zero; the sensor noise
+        of a live chip changes some bit of every sample)."""
+        b, self._prev = self._prev, self._buf  # read into the older buffer: no copy
+        self._buf = b
+        self.i2c.readfrom_mem_into(self.address, _ACCEL_XOUT_H, b)
+        if b == self._prev:
+            self._same += 1
+            if self._same >= STUCK:
+                self._same = 0
+                raise OSError(
+                    "MPU-6050 stuck: %s"
+                    % ("asleep (reads 0)" if not any(b) else "the same sample again")
+                )
+        else:
+            self._same = 0
         raw = self.raw
         for k in range(7):
             v = (b[2 * k] << 8) | b[2 * k + 1]
@@ -106,6 +134,12 @@ class MPU6050:
         self._cal_n = samples
         self._cal_left = samples
         self.calibrating = True
+
+    def cancel_calibration(self):
+        """End a calibration that cannot complete (the chip failed): its samples are thrown
+        away and the bias of the last completed calibration (or none) stays."""
+        self._cal_left = 0
+        self.calibrating = False
 
     def calibrate(self, samples=200, wait=None):
         """Blocking calibration for bench use: `wait()` is called between samples."""

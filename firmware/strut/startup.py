@@ -6,7 +6,11 @@ import json
 import machine
 from boards import BOARDS, check_config
 
-_RESET_FAULTS = {machine.WDT_RESET: 2}  # schema.FAULT_WATCHDOG_RESET
+# why the board restarts, for the next host (SPEC.md 4): the cause machine.reset_cause() gives,
+# and what the firmware wrote in RESET_NOTE before a reset it made itself
+RESET_NOTE = "reset.why"
+_FAULT_WATCHDOG_RESET = 2
+_FAULT_RESET = 9
 
 
 def load_config():
@@ -41,11 +45,21 @@ def build(cfg, reboot):
     drivers = []
     for pins in b["motors"]:
         if b["motor_driver"] == "drv8876":
-            drivers.append(DRV8876(hw.Pin(pins[0], hw.Pin.OUT, value=0),
-                                   hw.PWM(hw.Pin(pins[1]), freq=pwm_hz, duty_u16=0), pwm_hz))
+            drivers.append(
+                DRV8876(
+                    hw.Pin(pins[0], hw.Pin.OUT, value=0),
+                    hw.PWM(hw.Pin(pins[1]), freq=pwm_hz, duty_u16=0),
+                    pwm_hz,
+                )
+            )
         else:
-            drivers.append(DRV8833(hw.PWM(hw.Pin(pins[0]), freq=pwm_hz, duty_u16=0),
-                                   hw.PWM(hw.Pin(pins[1]), freq=pwm_hz, duty_u16=0), pwm_hz))
+            drivers.append(
+                DRV8833(
+                    hw.PWM(hw.Pin(pins[0]), freq=pwm_hz, duty_u16=0),
+                    hw.PWM(hw.Pin(pins[1]), freq=pwm_hz, duty_u16=0),
+                    pwm_hz,
+                )
+            )
     motors = Motors(drivers, cfg["kick_ms"], cfg["kick_threshold"])
     imu = odometry = None
     try:
@@ -53,10 +67,12 @@ def build(cfg, reboot):
         from odometry import Odometry
 
         i2c_id, scl, sda = b["i2c"]
-        imu = MPU6050(hw.I2C(i2c_id, scl=hw.Pin(scl), sda=hw.Pin(sda), freq=400000),
-                      rate_hz=cfg["imu_rate_hz"])
+        imu = MPU6050(
+            hw.I2C(i2c_id, scl=hw.Pin(scl), sda=hw.Pin(sda), freq=400000),
+            rate_hz=cfg["imu_rate_hz"],
+        )
         odometry = Odometry()
-    except OSError as e:
+    except Exception as e:  # noqa: BLE001 - whatever the bus or the chip does: run without it
         print("IMU:", e)
     battery = _battery(b) if b["battery_adc"] is not None else None
     uid = int.from_bytes(hw.unique_id(), "little") & 0xFFFFFFFFFFFFFFFF
@@ -81,10 +97,58 @@ def build(cfg, reboot):
         import micropython
 
         micropython.kbd_intr(3)  # the USB serial is only the REPL's: Ctrl-C is Ctrl-C
-    boot_fault = _RESET_FAULTS.get(machine.reset_cause(), 0)
-    return Board(link, motors, imu, odometry, battery, uid, cfg["name"], cfg["link_timeout_ms"],
-                 cfg["telemetry_hz"], cfg["low_battery_v"], cfg["default_ttl_ms"], boot_fault,
-                 reboot, _auth())
+    boot_fault = reset_fault(machine.reset_cause(), take_note())
+    return Board(
+        link,
+        motors,
+        imu,
+        odometry,
+        battery,
+        uid,
+        cfg["name"],
+        cfg["link_timeout_ms"],
+        cfg["telemetry_hz"],
+        cfg["low_battery_v"],
+        cfg["default_ttl_ms"],
+        boot_fault,
+        reboot,
+        _auth(),
+    )
+
+
+def take_note():
+    """What the firmware wrote before the reset it made itself (read once, then removed)."""
+    import os
+
+    try:
+        with open(RESET_NOTE) as f:
+            note = f.read().strip()
+        os.remove(RESET_NOTE)
+        return note
+    except OSError:
+        return ""
+
+
+def leave_note(note):
+    try:
+        with open(RESET_NOTE, "w") as f:
+            f.write(note)
+    except OSError:
+        pass  # a full or failing filesystem: the next host is told of an unexplained reset
+
+
+def reset_fault(cause, note):
+    """(fault code, detail) for the start after a reset, or None for a start nobody needs
+    telling about: power-on, and the resets that were asked for (maintenance, an update).
+
+    Watchdog: fault 2. Any other reset: fault 9 with the cause in the low byte of its detail
+    and, when the supervisor gave up on a task, 1 + that task in the high byte."""
+    if cause == machine.WDT_RESET:
+        return (_FAULT_WATCHDOG_RESET, 0)
+    if note in ("maintenance", "update") or cause == machine.PWRON_RESET:
+        return None
+    task = int(note[5:]) + 1 if note.startswith("task ") else 0
+    return (_FAULT_RESET, (task << 8) | (cause & 0xFF))
 
 
 def _auth():
@@ -105,6 +169,7 @@ def enter_maintenance():
     the only way to stop a started watchdog)."""
     with open("maintenance", "w") as f:
         f.write("tensegrity flash\n")
+    leave_note("maintenance")
     machine.reset()
 
 
@@ -126,18 +191,24 @@ def main():
 
     from app import run
 
+    import watchdog
+
     cfg = load_config()
     board = build(cfg, enter_maintenance)
-    wdt = machine.WDT(timeout=2000) if BOARDS[cfg["board"]]["wdt"] else None
+    # the firmware feeds the watchdog from its task: a firmware that hangs is reset in 2 s
+    watchdog.stop_feeding()
+    wdt = machine.WDT(timeout=2000)
     _release(cfg)
     try:
         asyncio.run(run(board, wdt, cfg["imu_rate_hz"]))
-    except Exception as e:  # run() gave up on a task: tell, then let the watchdog reset us
+    except Exception as e:  # run() gave up on a task: tell, reset, tell the next host why
         print("strut: stopped:", type(e).__name__, e)
         board.stop()
+        leave_note("task %d" % (board.gave_up or 0))
         machine.reset()
-    finally:
+    finally:  # to the REPL (its knock, Ctrl-C): motors off, the watchdog fed by a timer
         board.stop()
+        watchdog.keep_fed()
 
 
 main()

@@ -236,6 +236,48 @@ class WDT:
         _say("f")
 
 
+class Timer:
+    """A periodic or one-shot timer whose callback runs while the REPL waits or a script runs,
+    as the ports' scheduled (soft) timers do; it ends with deinit() and at any reset. The ids
+    are the port's: 0..3 (hardware timers) on the ESP32s, -1 (virtual) on the RP2040."""
+
+    ONE_SHOT = 0
+    PERIODIC = 1
+
+    def __init__(self, id=-1, **kwargs):
+        valid = (0, 1, 2, 3) if _MCU.startswith("esp32") else (-1,)
+        if id not in valid:
+            raise ValueError("Timer doesn't exist")
+        self._gen = 0
+        if kwargs:
+            self.init(**kwargs)
+
+    def init(self, mode=PERIODIC, period=-1, freq=-1, callback=None):
+        import _thread
+
+        if freq > 0:
+            period = 1000 // freq
+        if period <= 0:
+            raise ValueError("period must be positive")
+        self._gen += 1
+        _thread.start_new_thread(self._run, (self._gen, mode, period, callback))
+
+    def _run(self, gen, mode, period, callback):
+        import time
+
+        while True:
+            time.sleep_ms(period)
+            if self._gen != gen:
+                return
+            if callback is not None:
+                callback(self)
+            if mode == Timer.ONE_SHOT:
+                return
+
+    def deinit(self):
+        self._gen += 1
+
+
 class I2C:
     def __init__(self, id=0, scl=None, sda=None, freq=400000, timeout=50000):
         self.id = id

@@ -97,3 +97,10 @@ def setup(start_ms=1000):
     board = Board(link, motors, board_id=0x1234, name="tinypico", link_timeout_ms=250)
     board.poll(start_ms)
     return board, link, Host(), pwms
+
+
+def poll_all(board, link, now_ms):
+    """Poll until the board has read all the link holds (one poll reads a bounded amount)."""
+    board.poll(now_ms)
+    while link.inbox:
+        board.poll(now_ms)

@@ -2,14 +2,20 @@
 
 
 class FakeI2C:
-    """Serves a register file per address; readfrom_mem_into reads consecutive registers."""
+    """Serves a register file per address; readfrom_mem_into reads consecutive registers.
+
+    A sensor's noise changes its samples from one reading to the next: the lowest bit of the
+    register `dither` gives (the MPU-6050's TEMP_OUT_L, 0x42, unless told otherwise) flips
+    after every read that includes it. dither=None: a chip that repeats itself (stuck)."""
 
     def __init__(self):
         self.regs = {}
         self.writes = []
+        self.dither = {}
 
-    def device(self, address, regs):
+    def device(self, address, regs, dither=0x42):
         self.regs[address] = regs
+        self.dither[address] = dither
 
     def readfrom_mem_into(self, address, reg, buf):
         if address not in self.regs:
@@ -17,6 +23,9 @@ class FakeI2C:
         r = self.regs[address]
         for i in range(len(buf)):
             buf[i] = r.get(reg + i, 0)
+        d = self.dither.get(address)
+        if d is not None and reg <= d < reg + len(buf):
+            r[d] = r.get(d, 0) ^ 1
 
     def writeto_mem(self, address, reg, buf):
         if address not in self.regs:

@@ -26,9 +26,11 @@ def test_link_loss_stops_the_motors_within_the_timeout_and_reports_it():
     link.inbox += host.frame(0x01, 1, (FULL, FULL, FULL, 0))
     board.poll(1000)
     host.read(link)
-    board.poll(1250)
+    # SPEC.md 4: off at most link_timeout_ms after the last acked command, early by less
+    # than the 10 ms it allows (the check runs every poll)
+    board.poll(1242)
     assert board.running()
-    board.poll(1251)
+    board.poll(1244)
     assert not board.running() and all(p.duty_u16() == 0 for p in pwms)
     got = host.read(link)
     assert got[0][0] == "fault" and got[0][2][0] == schema.FAULT_LINK_LOST
@@ -109,3 +111,31 @@ def test_time_to_live_stops_the_motors():
     assert board.running()
     board.poll(1100)
     assert not board.running()
+
+
+def test_telemetry_rounds_motor_speeds_as_the_spec_says():
+    # SPEC.md 5: round(r * 127 / 32767), halves away from zero; flooring gave -26 for -0.2
+    board, link, host, pwms = setup()
+    raw = int(-0.2 * 32767)  # -6553, as the host encodes -0.2
+    link.inbox += host.frame(0x01, 1, (raw, 16384, 32767, 0))
+    board.poll(1000)
+    host.read(link)
+    board.telemetry(1001)
+    ((name, _, vals),) = host.read(link)
+    assert name == "telemetry" and vals[12:15] == [-25, 64, 127], vals[12:15]
+    from app import _to_127
+
+    for r in range(-32767, 32768, 7):
+        exact = abs(r) * 127 / 32767
+        want = int(exact + 0.5) if abs(exact - int(exact) - 0.5) > 1e-9 else int(exact) + 1
+        assert _to_127(r) == (-want if r < 0 else want), r
+
+
+def test_one_poll_reads_a_bounded_amount_whatever_the_host_sends():
+    # a host flooding valid frames starved telemetry: poll read all that came
+    board, link, host, pwms = setup()
+    for k in range(60):
+        link.inbox += host.frame(0x03, k & 0xFF, (k,))
+    before = len(link.inbox)
+    board.poll(1001)
+    assert 0 < before - len(link.inbox) <= 128

@@ -3,7 +3,7 @@ import os
 from time import ticks_us
 
 from auth import RESERVE, Auth
-from board_helpers import setup
+from board_helpers import poll_all, setup
 from motors import FULL
 
 KEY = bytes(range(32))
@@ -27,7 +27,7 @@ def names(got):
 def test_unsigned_commands_are_refused_and_move_nothing():
     board, link, host, pwms = keyed()
     link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0))
-    board.poll(1000)
+    poll_all(board, link, 1000)
     got = host.read(link)
     assert names(got) == ["nack", "fault"] and got[0][2] == [1, 1, 9]
     assert got[1][2][0] == 8 and got[1][2][2] == 1  # fault 8, one refused so far
@@ -37,7 +37,7 @@ def test_unsigned_commands_are_refused_and_move_nothing():
 def test_signed_commands_are_acted_on():
     board, link, host, pwms = keyed()
     link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0), key=KEY)
-    board.poll(1000)
+    poll_all(board, link, 1000)
     assert names(host.read(link)) == ["ack"] and board.running()
 
 
@@ -45,12 +45,12 @@ def test_wrongly_signed_and_replayed_commands_are_refused():
     board, link, host, pwms = keyed()
     good = host.frame(0x01, 1, (FULL, 0, 0, 0), key=KEY)
     link.inbox += good
-    board.poll(1000)
+    poll_all(board, link, 1000)
     board.stop()
     link.inbox += good  # replayed as it was
     link.inbox += host.frame(0x01, 2, (FULL, 0, 0, 0), key=OTHER)  # another key
     link.inbox += host.frame(0x01, 3, (FULL, 0, 0, 0), key=KEY, counter=host.counter - 5)
-    board.poll(1010)
+    poll_all(board, link, 1010)
     got = host.read(link)
     assert names(got) == ["ack", "nack", "fault", "nack", "nack"], got
     assert [g[2][2] for g in got if g[0] == "nack"] == [9, 9, 9] and not board.running()
@@ -61,7 +61,7 @@ def test_a_retry_is_signed_anew_and_answered_again():
     board, link, host, pwms = keyed()
     link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0), key=KEY)
     link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0), key=KEY)  # same seq, fresh counter
-    board.poll(1000)
+    poll_all(board, link, 1000)
     got = host.read(link)
     assert names(got) == ["ack", "ack"] and [g[2] for g in got] == [[1, 1], [1, 1]]
 
@@ -69,10 +69,10 @@ def test_a_retry_is_signed_anew_and_answered_again():
 def test_unsigned_get_info_says_who_the_board_is_but_opens_no_session():
     board, link, host, pwms = keyed()
     link.inbox += host.frame(0x01, 1, (FULL, 0, 0, 0), key=KEY)
-    board.poll(1000)
+    poll_all(board, link, 1000)
     host.read(link)
     link.inbox += host.frame(0x04, 0) + host.frame(0x02, 7)  # a stranger: get_info, stop
-    board.poll(1010)
+    poll_all(board, link, 1010)
     got = host.read(link)
     assert names(got) == ["info", "identity", "nack", "fault", "nack"], got
     assert host.dec.big == board.auth.highest()  # the floor a host must exceed
@@ -84,12 +84,12 @@ def test_refusals_are_reported_at_most_once_a_second():
     board, link, host, pwms = keyed()
     for i in range(50):
         link.inbox += host.frame(0x03, i, (0,))
-    board.poll(1000)
-    board.poll(1500)
+    poll_all(board, link, 1000)
+    poll_all(board, link, 1500)
     got = host.read(link)
     assert names(got).count("nack") == 50 and names(got).count("fault") == 1
     link.inbox += host.frame(0x03, 60, (0,))
-    board.poll(2001)
+    poll_all(board, link, 2001)
     got = host.read(link)
     assert names(got) == ["nack", "fault"] and got[1][2][2] == 51
 
@@ -99,21 +99,21 @@ def test_a_reboot_does_not_reopen_the_replay_window():
     board, link, host, pwms = keyed(path)
     frames = [host.frame(0x03, 1 + i, (i,), key=KEY) for i in range(5)]
     link.inbox += b"".join(frames)
-    board.poll(1000)
+    poll_all(board, link, 1000)
     assert names(host.read(link)) == ["ack"] * 5
     with open(path) as f:
         assert int(f.read()) >= host.counter  # written ahead, before acting
     board2, link2, host2, pwms2 = setup()  # the same board after a reset
     board2.auth = Auth(KEY, path)
     link2.inbox += b"".join(frames)
-    board2.poll(1000)
+    poll_all(board2, link2, 1000)
     got = host2.read(link2)
     assert names(got) == ["nack", "fault"] + ["nack"] * 4
     # a host that learns the floor from identity signs above it and is taken
     floor = board2.auth.highest()
     assert floor >= host.counter + RESERVE - 10
     link2.inbox += host2.frame(0x03, 9, (0,), key=KEY, counter=floor + 1)
-    board2.poll(1100)
+    poll_all(board2, link2, 1100)
     assert names(host2.read(link2)) == ["ack"]
     os.remove(path)
 
@@ -126,7 +126,7 @@ def test_the_floor_is_written_once_per_reserve_not_per_command():
     board.auth._write_floor = lambda v: (writes.append(v), write(v))
     for i in range(100):
         link.inbox += host.frame(0x03, (1 + i) & 0xFF, (i,), key=KEY, counter=1000 + 1000 * i)
-        board.poll(1000 + i)
+        poll_all(board, link, 1000 + i)
     assert len(writes) == 1 and writes[0] == 1000 + RESERVE
     os.remove(path)
 
@@ -137,7 +137,7 @@ def test_the_counter_does_not_wrap():
     link.inbox += host.frame(0x03, 1, (0,), key=KEY, counter=top)
     link.inbox += host.frame(0x03, 2, (0,), key=KEY, counter=0)  # 48 bits wrapped: refused
     link.inbox += host.frame(0x03, 3, (0,), key=KEY, counter=1)
-    board.poll(1000)
+    poll_all(board, link, 1000)
     got = host.read(link)
     assert names(got) == ["ack", "nack", "fault", "nack"], got
     assert board.auth.reserved == top
@@ -147,12 +147,12 @@ def test_links_are_tracked_apart_and_a_forgotten_one_raises_the_floor():
     board, link, host, pwms = keyed()
     for lid in range(9):  # one more link than the board tracks
         link.inbox += host.frame(0x03, 1 + lid, (0,), key=KEY, link=lid, counter=5000 + lid)
-    board.poll(1000)
+    poll_all(board, link, 1000)
     assert names(host.read(link)) == ["ack"] * 9
     assert board.auth.floor == 5000  # link 0, the quietest, was forgotten
     link.inbox += host.frame(0x03, 20, (0,), key=KEY, link=0, counter=4999)
     link.inbox += host.frame(0x03, 21, (0,), key=KEY, link=3, counter=5001)  # its own last: old
-    board.poll(1010)
+    poll_all(board, link, 1010)
     assert names(host.read(link))[:2] == ["nack", "fault"]
 
 
@@ -160,6 +160,6 @@ def test_malformed_frames_are_still_nacked_for_what_they_are():
     board, link, host, pwms = keyed()
     # m1 = -32768, out of range, in a frame signed with the right key
     link.inbox += host.frame(0x01, 1, (0, 0, 0, 0), key=KEY, patch={5: 0x00, 6: 0x80})
-    board.poll(1000)
+    poll_all(board, link, 1000)
     got = host.read(link)
     assert names(got) == ["nack"] and got[0][2][2] == 3

@@ -69,3 +69,58 @@ def test_read_allocates_nothing():
     for _ in range(100):
         imu.read()
     assert gc.mem_alloc() - a == 0, gc.mem_alloc() - a
+
+
+def test_a_chip_that_repeats_its_sample_is_stuck():
+    from mpu6050 import STUCK
+
+    bus = _bus(gz=5)
+    imu = MPU6050(bus)
+    bus.dither[0x68] = None  # no noise any more: the chip stopped converting
+    for _ in range(STUCK):  # the first of them, then STUCK - 1 repeats
+        imu.read()
+    try:
+        imu.read()
+    except OSError as e:
+        assert "the same sample again" in str(e), e
+    else:
+        raise AssertionError("a stuck chip read on")
+
+
+def test_a_chip_asleep_after_a_brown_out_is_named_and_woken_by_init():
+    from mpu6050 import STUCK
+
+    bus = _bus(az=16384)
+    imu = MPU6050(bus)
+    imu.read()
+    regs = bus.regs[0x68]
+    for r in range(0x3B, 0x49):  # power lost: asleep (PWR_MGMT_1 0x40), data registers 0
+        regs[r] = 0
+    regs[0x6B] = 0x40
+    bus.dither[0x68] = None
+    error = None
+    for _ in range(STUCK + 1):
+        try:
+            imu.read()
+        except OSError as e:
+            error = e
+            break
+    assert error is not None and "asleep" in str(error), error
+    imu.init()
+    assert regs[0x6B] == 0x01 and regs[0x1A] == 0x03 and regs[0x1B] == 2 << 3
+
+
+def test_a_cancelled_calibration_leaves_the_last_completed_bias():
+    bus = _bus(gx=40, gy=-25, gz=7)
+    imu = MPU6050(bus)
+    imu.calibrate(20)
+    assert imu.bias == [40, -25, 7]
+    regs = bus.regs[0x68]
+    regs[0x47], regs[0x48] = 0x7F, 0x00  # the robot turns: gz 32512 counts
+    imu.start_calibration(50)
+    for _ in range(10):
+        imu.read()
+    imu.cancel_calibration()
+    for _ in range(100):  # the rest of those samples would have finished it
+        imu.read()
+    assert not imu.calibrating and imu.bias == [40, -25, 7]

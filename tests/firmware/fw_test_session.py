@@ -107,7 +107,7 @@ def test_the_reset_cause_is_reported_to_the_first_session():
     pwms = [FakePWM() for _ in range(6)]
     motors = Motors([DRV8833(pwms[2 * i], pwms[2 * i + 1]) for i in range(3)], kick_ms=0)
     link = FakeLink()
-    board = Board(link, motors, boot_fault=schema.FAULT_WATCHDOG_RESET)
+    board = Board(link, motors, boot_fault=(schema.FAULT_WATCHDOG_RESET, 0))
     host = Host()
     link.inbox += host.frame(0x04, 0)
     board.poll(10)

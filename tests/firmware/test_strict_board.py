@@ -70,10 +70,16 @@ def test_no_motor_is_energised_from_power_on_until_configured_and_after_a_watchd
     # 4: the TinyPICO's motor 2 enable was GPIO15, pulled up at reset: energised from power-on
     root = make_root(tmp_path / "board", profile, telemetry_hz=0)
     with VirtualBoard(root) as board:
-        wait(lambda: any(e.kind == "wdt" for e in board.events), what="the watchdog started")
+        wait(
+            lambda: any(e.kind == "wdt" and e.value == 2000 for e in board.events),
+            what="the watchdog started",
+        )
         board.hang()  # the firmware locks up: only the watchdog brings it back
         wait(lambda: [c for _, c in board.resets] == [PWRON, WDT], what="a watchdog reset")
-        wait(lambda: sum(e.kind == "wdt" for e in board.events) == 2, what="a second boot")
+        wait(
+            lambda: sum(e.kind == "wdt" and e.value == 2000 for e in board.events) == 2,
+            what="a second boot",
+        )
         assert board.energised_events() == []
         # boot.py drove every motor pin low before main.py configured anything
         for start in [i for i, e in enumerate(board.events) if e.kind == "hello"]:
@@ -86,7 +92,10 @@ def test_no_motor_is_energised_from_power_on_until_configured_and_after_a_watchd
 def test_a_watchdog_reset_is_reported_to_the_next_host(tmp_path):
     # 3: the reset cause was never read, so fault 2 was never sent
     with virtual_board(tmp_path) as board:
-        wait(lambda: any(e.kind == "wdt" for e in board.events), what="the watchdog started")
+        wait(
+            lambda: any(e.kind == "wdt" and e.value == 2000 for e in board.events),
+            what="the watchdog started",
+        )
         board.hang()
         wait(lambda: len(board.resets) == 2, what="a watchdog reset")
         from tests.firmware.virtual import wait_for_tcp
@@ -98,24 +107,32 @@ def test_a_watchdog_reset_is_reported_to_the_next_host(tmp_path):
         assert [f.fields()["code"] for f in robot.faults] == [schema.FAULT_WATCHDOG_RESET]
 
 
-def test_the_watchdog_cannot_be_stopped_and_survives_a_soft_reset(tmp_path):
+def test_the_watchdog_cannot_be_stopped_survives_a_soft_reset_and_is_fed_at_the_repl(tmp_path):
+    # 20.3: at the REPL nobody fed the watchdog the firmware had started: any mpremote session
+    # on a running board was reset about 2 s after it began
     root = make_root(tmp_path / "board", telemetry_hz=0)
     with VirtualBoard(root) as board:
-        wait(lambda: any(e.kind == "wdt" for e in board.events), what="the watchdog started")
+        wait(
+            lambda: any(e.kind == "wdt" and e.value == 2000 for e in board.events),
+            what="the firmware's watchdog",
+        )
         port = serial.serial_for_url(board.device, baudrate=115200, timeout=0.05)
         time.sleep(1.2)  # idle: the REPL's knock (CR, Ctrl-C) stops the firmware now
         port.write(b"\r\x03")
         wait(lambda: b">>>" in board.console, what="the REPL")
         port.write(b"import machine\r\nmachine.WDT(0, 2000).deinit()\r\n")
         wait(lambda: b"AttributeError" in board.console, what="no deinit")
+        time.sleep(3.0)  # a timer feeds it at the REPL: no reset
         port.write(b"\x04")  # a soft reset: the watchdog keeps running through it
         wait(lambda: SOFT in [c for _, c in board.resets], what="the soft reset")
         time.sleep(1.3)  # main.py runs again; once idle, the knock reaches the REPL
         n = len(board.console)
         port.write(b"\x03\x03")  # Ctrl-C twice, as a person at a terminal
         wait(lambda: b">>>" in board.console[n:], what="the REPL again")
+        time.sleep(3.0)
         assert WDT not in [c for _, c in board.resets]
-        wait(lambda: WDT in [c for _, c in board.resets], 6.0, "the reset by the watchdog")
+        port.write(b"import watchdog\r\nwatchdog.stop_feeding()\r\n")  # nobody feeds it now
+        wait(lambda: WDT in [c for _, c in board.resets], 12.0, "the reset by the watchdog")
         port.close()
 
 
@@ -167,8 +184,15 @@ def test_a_failing_imu_stops_the_motors_and_is_reported(tmp_path):
         robot.hold(0.5)
         codes = [f.fields()["code"] for f in robot.faults]
         assert schema.FAULT_IMU in codes and not any(board.energised())
-        board.i2c_devices[0x68] = board.imu
-        board.imu.read = lambda reg, n: b"\x01"  # a truncated transfer: an IndexError, not OSError
+        board.i2c_devices[0x68] = board.imu  # back on the bus: the firmware wakes it again
+        for _ in range(30):
+            robot.hold(0.1)
+            if any("initialised again" in m.fields()["text"] for m in robot.logs):
+                break
+        assert any("initialised again" in m.fields()["text"] for m in robot.logs)
+        whole = board.imu.read
+        # a truncated data transfer: an IndexError, not OSError
+        board.imu.read = lambda reg, n: b"\x01" if reg == 0x3B else whole(reg, n)
         robot.faults.clear()
         for _ in range(20):
             robot.hold(0.1)

@@ -41,6 +41,10 @@ class VirtualBoard:
     serves the board) and end with `close()`; or `serve()` in the foreground.
     """
 
+    #: bytes the USB serial holds for a host that is not reading (TinyUSB's CDC FIFO and the
+    #: pseudo-terminal's own buffer beyond it); then the board's writes block
+    USB_BUFFER = 4096
+
     def __init__(
         self,
         root: str | Path,
@@ -84,6 +88,10 @@ class VirtualBoard:
         self._conns: dict[socket.socket, bytearray] = {}
         self.master, self._slave = pty.openpty()
         tty.setraw(self._slave)
+        os.set_blocking(self.master, False)
+        # what the board sent that the host has not read yet: past USB_BUFFER the board's
+        # writes block, as a USB CDC device's do when its host stops reading
+        self._to_host_pending = bytearray()
         self.device = os.ttyname(self._slave)
         self._child = -1
 
@@ -265,13 +273,16 @@ class VirtualBoard:
     def _loop(self) -> None:
         while not self._stop.is_set():
             fds = [self._server, *self._conns, self.master]
-            if self._child >= 0:
+            if self._child >= 0 and len(self._to_host_pending) < self.USB_BUFFER:
                 fds.append(self._child)
+            out = [self.master] if self._to_host_pending else []
             try:
-                ready, _, _ = select.select(fds, [], [], 0.01)
+                ready, writable, _ = select.select(fds, out, [], 0.01)
             except (OSError, ValueError):
-                ready = []
+                ready, writable = [], []
             with self.lock:
+                if writable:
+                    self._flush_to_host()
                 for r in ready:
                     if r is self._server:
                         self._accept()
@@ -320,10 +331,17 @@ class VirtualBoard:
     def _to_host(self, data: bytes) -> None:
         self.console += data
         del self.console[:-65536]
+        self._to_host_pending += data
+        self._flush_to_host()
+
+    def _flush_to_host(self) -> None:
         try:
-            os.write(self.master, data)
+            n = os.write(self.master, self._to_host_pending)
+        except BlockingIOError:
+            return  # the host is not reading: the board's writes wait
         except OSError:
-            pass
+            n = len(self._to_host_pending)
+        del self._to_host_pending[:n]
 
     def _from_interpreter(self) -> None:
         try:
@@ -455,13 +473,21 @@ class VirtualBoard:
         elif op == "I":
             addr, reg, n = (int(a) for a in args)
             dev = self.i2c_devices.get(addr)
-            return f"E {errno.ENODEV}" if dev is None else dev.read(reg, n).hex()
+            if dev is None:
+                return f"E {errno.ENODEV}"
+            try:
+                return dev.read(reg, n).hex()
+            except OSError as e:  # the device NACKs or the transfer fails
+                return f"E {e.errno or errno.EIO}"
         elif op == "J":
             addr, reg = int(args[0]), int(args[1])
             dev = self.i2c_devices.get(addr)
             if dev is None:
                 return f"E {errno.ENODEV}"
-            dev.write(reg, bytes.fromhex(args[2] if len(args) > 2 else ""))
+            try:
+                dev.write(reg, bytes.fromhex(args[2] if len(args) > 2 else ""))
+            except OSError as e:
+                return f"E {e.errno or errno.EIO}"
             return "ok"
         elif op == "K":
             return " ".join(str(a) for a in sorted(self.i2c_devices))

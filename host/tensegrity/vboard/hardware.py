@@ -79,7 +79,20 @@ class Mpu6050:
         #: () -> (accel in g, gyro in deg/s), body frame; at rest and level by default
         self.sample = sample or (lambda: (np.array([0.0, 0.0, 1.0]), np.zeros(3)))
         self.regs = bytearray(128)
+        #: transfers still to fail (EIO), as a glitch on the bus does: set it to inject one
+        self.failing = 0
         self.power_on()
+
+    def brown_out(self) -> None:
+        """The supply dips below the chip's: it comes back as at power-on, asleep."""
+        self.power_on()
+
+    def _transfer(self) -> None:
+        if self.failing > 0:
+            self.failing -= 1
+            import errno
+
+            raise OSError(errno.EIO, "I2C transfer failed")
 
     def power_on(self) -> None:
         self.regs[:] = bytes(128)
@@ -114,11 +127,13 @@ class Mpu6050:
         self._filter(dt, np.r_[accel_g, gyro_dps])
 
     def read(self, reg: int, n: int) -> bytes:
+        self._transfer()
         if 0x3B <= reg + n - 1 and reg <= 0x48:
             self._fill_data()
         return bytes(self.regs[(reg + i) & 0x7F] for i in range(n))
 
     def write(self, reg: int, data: bytes) -> None:
+        self._transfer()
         for i, b in enumerate(data):
             r = (reg + i) & 0x7F
             if r == 0x75 or 0x3B <= r <= 0x48:
