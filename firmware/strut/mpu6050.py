@@ -80,8 +80,8 @@ class MPU6050:
 
         While a calibration runs, each sample also goes to the bias average; `calibrating`
         turns False when the new bias is in place. Raises OSError for a chip that no longer
-        converts: the same 14 bytes read again `STUCK` times in a row (asleep: all zero; the sensor noise
-        of a live chip changes some bit of every sample)."""
+        converts: the same 14 bytes read again `STUCK` times in a row (asleep: all zero; the
+        sensor noise of a live chip changes some bit of every sample)."""
         b, self._prev = self._prev, self._buf  # read into the older buffer: no copy
         self._buf = b
         self.i2c.readfrom_mem_into(self.address, _ACCEL_XOUT_H, b)

@@ -1,4 +1,4 @@
-# The firmware's start: the config, the board's hardware, the watchdog, then app.run().
+# The firmware's start: the config, the board's hardware, the watchdog, then tasks.run().
 # main.py imports this module; its code is part of the firmware, so an update replaces it with
 # the rest of strut/ at once.
 import json
@@ -189,9 +189,8 @@ def _release(cfg):
 def main():
     import asyncio
 
-    from app import run
-
     import watchdog
+    from tasks import run
 
     cfg = load_config()
     board = build(cfg, enter_maintenance)

@@ -49,7 +49,7 @@ def test_run_stops_the_motors_when_its_tasks_end():
     link.inbox += host.frame(0x01, 1, (FULL, FULL, FULL, 0))
 
     async def main():
-        task = asyncio.create_task(__import__("app").run(board))
+        task = asyncio.create_task(__import__("tasks").run(board))
         await asyncio.sleep_ms(400)
         task.cancel()
         try:

@@ -148,7 +148,7 @@ def test_maintenance_stops_acks_then_reboots():
 def test_a_failing_task_is_reported_restarted_and_the_motors_stopped():
     import asyncio
 
-    from app import run
+    from tasks import run
 
     board, link, host, pwms = setup()
 

@@ -162,6 +162,27 @@ def test_flash_precompiled_with_mpy_cross(vboard, tmp_path):
     assert (root / "main.py").exists()
 
 
+def test_a_refused_mpy_flash_leaves_the_board_running_its_firmware(vboard, tmp_path):
+    # 20.4: maintenance mode was entered before the target check, and stayed: the firmware
+    # did not run again until a plain flash
+    root, start = vboard
+    device, _ = start()
+    assert cli("flash", "--port", device, "--board", "virtual").returncode == 0
+    before = board_files(root)
+    p = cli("flash", "--port", device, "--board", "tinypico", "--mpy")  # an x64 MicroPython
+    assert p.returncode == 1 and "is --board right?" in p.stderr, p.stderr
+    assert "nothing was copied" in p.stderr
+    from tensegrity.flash import check_info
+
+    info = check_info(device)  # the firmware answers again, as before the attempt
+    assert info["fw_major"] == 0
+    assert not (root / "maintenance").exists()
+    after = board_files(root)
+    assert {k: v for k, v in after.items() if k != "tensegrity.ctr"} == {
+        k: v for k, v in before.items() if k != "tensegrity.ctr"
+    }
+
+
 def test_an_interrupted_update_leaves_the_old_firmware_whole(vboard, tmp_path):
     root, start = vboard
     device, proc = start()

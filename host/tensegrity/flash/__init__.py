@@ -42,7 +42,15 @@ from .files import (
     firmware_files,
     mpy_cross_version,
 )
-from .repl import Repl, check_mpy, enter_maintenance, mpremote, open_port
+from .repl import (
+    RESET_NOTE,
+    Repl,
+    check_mpy,
+    enter_maintenance,
+    leave_maintenance,
+    mpremote,
+    open_port,
+)
 
 __all__ = [
     "BAUD",
@@ -82,24 +90,28 @@ def flash(
         raise FlashError(f"key must be one of {', '.join(KEY_MODES)}, got {key!r}")
     cfg = board_config(board, config_file)
     mcu = BOARDS[cfg["board"]]["mcu"]
-    ser, repl = enter_maintenance(port, log)
-    try:
-        if mpy:
-            check_mpy(repl, str(mcu))
-        board_id = _board_id(repl)
-    finally:
-        ser.close()
-    files = firmware_files()
-    secret = _choose_key(board_id, key, log)
     with tempfile.TemporaryDirectory() as tmp:
+        files = firmware_files()
+        if mpy:  # everything that can be checked here is, before the board is touched
+            log(f"precompiling with mpy-cross for {mcu}")
+            files = compile_mpy(files, str(mcu), Path(tmp))
+        ser, repl = enter_maintenance(port, log)
+        try:
+            if mpy:
+                check_mpy(repl, str(mcu))
+            board_id = _board_id(repl)
+            secret = _choose_key(board_id, key, log)
+        except BaseException:
+            log("nothing was copied: the board leaves maintenance mode and runs its firmware")
+            leave_maintenance(repl)
+            raise
+        finally:
+            ser.close()
         if secret is not None:
             key_file = Path(tmp) / "tensegrity.key"
             fd = os.open(key_file, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
             with os.fdopen(fd, "wb") as f:
                 f.write(secret)
-        if mpy:
-            log(f"precompiling with mpy-cross for {mcu}")
-            files = compile_mpy(files, str(mcu), Path(tmp))
         config_path = Path(tmp) / "config.json"
         config_path.write_text(json.dumps(cfg, indent=1) + "\n", encoding="utf-8")
         files.append((config_path, "strut/config.json"))
@@ -159,7 +171,9 @@ def flash(
     mpremote(port, ["exec", switch], 30.0)
     log("resetting the board")
     try:
-        mpremote(port, ["exec", "import machine\nmachine.reset()"], 5.0)
+        mpremote(
+            port, ["exec", RESET_NOTE.format(why="update") + "import machine\nmachine.reset()"], 5.0
+        )
     except FlashError:
         pass  # the board drops the connection as it resets
     if key == "new":

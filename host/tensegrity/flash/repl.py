@@ -11,6 +11,9 @@ from collections.abc import Callable
 
 from .files import BAUD, MARCH, MPY_ARCH, FlashError, mpy_cross_version
 
+#: the firmware's note of why it was reset (strut/startup.py RESET_NOTE): a reset asked for
+RESET_NOTE = "f=open('reset.why','w')\nf.write('{why}')\nf.close()\n"
+
 
 def _lock_holder(device: str) -> str:
     """Who holds the flock on a device (from /proc/locks), for the busy message."""
@@ -173,7 +176,8 @@ def enter_maintenance(port: str, log: Callable[[str], None] = lambda s: None, se
             log("at the board's REPL: resetting it into maintenance mode")
             repl.exec(
                 "f=open('maintenance','w')\nf.write('tensegrity flash\\n')\nf.close()\n"
-                "import machine\nmachine.reset()",
+                + RESET_NOTE.format(why="maintenance")
+                + "import machine\nmachine.reset()",
                 wait=False,
             )
         ser.close()
@@ -198,6 +202,17 @@ def enter_maintenance(port: str, log: Callable[[str], None] = lambda s: None, se
         ser.close()
         raise FlashError("the board came back, but not in maintenance mode")
     return ser, repl
+
+
+def leave_maintenance(repl: Repl) -> None:
+    """Out of maintenance mode again, the board left as it was found: its firmware runs after
+    the reset (which the note tells it was asked for: no fault to the next host)."""
+    repl.exec(
+        "import os\ntry:\n os.remove('maintenance')\nexcept OSError:\n pass\n"
+        + RESET_NOTE.format(why="maintenance")
+        + "import machine\nmachine.reset()",
+        wait=False,
+    )
 
 
 def mpremote(port: str, args: list[str], timeout_s: float) -> str:

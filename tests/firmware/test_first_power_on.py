@@ -1,0 +1,315 @@
+"""What would go wrong at a real board's first power-on, on the strict virtual board: an IMU
+that fails or browns out, mpremote on a running board, a host that floods or stops reading,
+the link-loss deadline, resets the board made itself, and the rounding of what it reports.
+
+Each test failed on the firmware before the fix it names (docs/hardware.md)."""
+
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from tensegrity.link.codec import StreamDecoder, encode
+from tensegrity.robots.strut import StrutRobot
+from tensegrity.vboard import HARD, VirtualBoard
+from tensegrity_protocol import schema
+
+from tests.firmware.virtual import make_root, virtual_board, wait_for_tcp
+from tests.timing import scaled, slowdown
+
+
+def wait(cond, timeout_s=10.0, what="condition"):
+    deadline = time.monotonic() + scaled(timeout_s)
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{what}: not within {timeout_s} s")
+
+
+def codes(robot):
+    return [f.fields()["code"] for f in robot.faults]
+
+
+def log_texts(robot):
+    return [m.fields()["text"] for m in robot.logs]
+
+
+def test_a_calibration_the_bus_interrupts_leaves_no_bias_from_it(tmp_path):
+    # 20.1: after an I2C error the chip's averaging went on while set_speeds was accepted; the
+    # bias it then took turned a still robot by more than a radian in 3 s
+    with virtual_board(tmp_path, telemetry_hz=50) as board:
+        board.imu.gyro_bias_dps = np.array([0.5, -0.5, 2.0])
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        try:
+            robot.calibrate_imu(200)  # a good one first: its bias is the one to keep
+            glitch = threading.Timer(0.4, lambda: setattr(board.imu, "failing", 2))
+            glitch.start()
+            with pytest.raises(Exception, match="IMU"):
+                robot.calibrate_imu(800)  # 4 s at 200 Hz: the bus fails 0.4 s in
+            glitch.join()
+            # the robot is moved meanwhile (a gait, a hand): 40 deg/s that a calibration still
+            # averaging would take for the bias
+            board.imu.sample = lambda: (np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 40.0]))
+            robot.set_speeds([0.8, 0.8, 0.8])
+            robot.hold(4.0)
+            robot.stop()
+            board.imu.sample = lambda: (np.array([0.0, 0.0, 1.0]), np.zeros(3))
+            robot.hold(0.3)
+            robot.reset_odometry()
+            robot.hold(3.0)
+            assert abs(robot.telemetry.fields()["yaw"]) < 0.05
+            assert any("calibration failed" in t for t in log_texts(robot)), log_texts(robot)
+        finally:
+            robot.port.close()
+
+
+def test_an_imu_that_browns_out_is_woken_reported_and_not_calibrated_on_zeros(tmp_path):
+    # 20.2: the wake write ran only at construction: a chip that lost power read zeros for
+    # ever, with no fault, and a calibration on the zeros was acked
+    with virtual_board(tmp_path, telemetry_hz=50) as board:
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        try:
+            robot.hold(0.5)
+            assert robot.telemetry.fields()["az"] == pytest.approx(1.0, abs=0.1)
+            board.imu.brown_out()
+            robot.hold(1.5)
+            assert schema.FAULT_IMU in codes(robot)
+            assert any("asleep" in t for t in log_texts(robot)), log_texts(robot)
+            assert any("initialised again" in t for t in log_texts(robot))
+            assert not board.imu.regs[0x6B] & 0x40  # awake again
+            assert robot.telemetry.fields()["az"] == pytest.approx(1.0, abs=0.1)
+            board.imu.brown_out()  # and once more, as a calibration starts
+            with pytest.raises(Exception, match="IMU"):
+                robot.calibrate_imu(200)
+        finally:
+            robot.port.close()
+
+
+def test_an_imu_that_fails_at_construction_in_an_unexpected_way_leaves_the_firmware_running(
+    tmp_path,
+):
+    # 20.10: only OSError was caught around the IMU's construction: a truncated transfer
+    # (IndexError) ended the firmware before it started
+    root = make_root(tmp_path / "board", telemetry_hz=20)
+    board = VirtualBoard(root)
+    board.imu.read = lambda reg, n: b""
+    with board:
+        wait(lambda: b"IMU:" in board.console, what="the IMU's error")
+        robot = StrutRobot(board.device)
+        try:
+            with pytest.raises(Exception, match="IMU"):
+                robot.calibrate_imu(100)
+            robot.set_speeds([0.8, 0.8, 0.8])
+            robot.hold(0.3)
+            assert all(board.energised())
+            robot.stop()
+        finally:
+            robot.close()
+
+
+def mpremote(device, *args, timeout=60):
+    return subprocess.run(
+        [sys.executable, "-m", "mpremote", "connect", device, *args],
+        capture_output=True,
+        text=True,
+        timeout=scaled(timeout),
+    )
+
+
+@pytest.mark.parametrize("profile", ["tinypico", "picow"])
+def test_mpremote_works_on_a_board_that_was_running_the_firmware(tmp_path, profile):
+    # 20.3: the watchdog the firmware started reset any mpremote session about 2 s in
+    root = make_root(tmp_path / "board", profile, telemetry_hz=50)
+    with VirtualBoard(root) as board:
+        wait(
+            lambda: any(e.kind == "wdt" and e.value == 2000 for e in board.events),
+            what="the firmware's watchdog",
+        )
+        time.sleep(1.2)
+        script = "import time\nfor i in range(10):\n print('tick', i)\n time.sleep(1)\n"
+        p = mpremote(board.device, "exec", script)
+        assert p.returncode == 0, p.stderr
+        assert p.stdout.split() == [w for i in range(10) for w in ("tick", str(i))]
+        p = mpremote(board.device, "fs", "ls", ":strut")
+        assert p.returncode == 0 and "app.py" in p.stdout, p.stderr
+        (tmp_path / "hello.py").write_text("print('hello from run')\n")
+        p = mpremote(board.device, "run", str(tmp_path / "hello.py"))
+        assert p.returncode == 0 and "hello from run" in p.stdout, p.stderr
+        assert [c for _, c in board.resets if c != 5] == [1]  # soft resets only (mpremote's)
+        assert not any(any(e.energised) for e in board.events)
+
+
+def test_a_flood_of_valid_frames_does_not_starve_telemetry(tmp_path):
+    # 20.5: the receive loop read while bytes came: 35 KB/s of heartbeats took telemetry from
+    # 49 to 1.3 frames/s
+    with virtual_board(tmp_path, telemetry_hz=50) as board:
+        s = socket.create_connection(("127.0.0.1", board.tcp_port))
+        s.setblocking(False)
+        dec = StreamDecoder()
+        got = []
+        s.sendall(b"\x00" + encode("get_info", 0))
+        frames = b"".join(encode("heartbeat", k & 0xFF, host_ms=k) for k in range(1, 257))
+        sent = 0
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 3.0:
+            try:
+                sent += s.send(frames)
+            except BlockingIOError:
+                pass
+            try:
+                got += dec.feed(s.recv(65536))
+            except BlockingIOError:
+                time.sleep(0.0005)
+        elapsed = time.monotonic() - t0
+        s.close()
+        telemetry = sum(m.name == "telemetry" for m in got)
+        acks = sum(m.name == "ack" for m in got)
+        assert sent / elapsed > 35_000, "the host did not flood"
+        assert acks > 500
+        assert telemetry / elapsed > 40 / slowdown(), (telemetry, elapsed)
+
+
+def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_path):
+    # 20.6: the stop came 251-262 ms after the last command against the 250 ms the spec gives
+    with virtual_board(tmp_path, telemetry_hz=20) as board:
+        s = socket.create_connection(("127.0.0.1", board.tcp_port))
+        dec = StreamDecoder()
+        s.sendall(b"\x00" + encode("get_info", 0))
+        time.sleep(0.3)
+        delays = []
+        for k in range(8):
+            seq = 1 + k
+            t_sent = board.now()
+            s.sendall(encode("set_speeds", seq, m1=0.6, m2=0.6, m3=0.6, ttl_ms=0))
+            wait(lambda: all(board.energised()), 2.0, "the gait")
+            wait(lambda: not any(board.energised()), 2.0, "the stop")
+            after = [e for e in board.events if e.t_s > t_sent]
+            on = next(i for i, e in enumerate(after) if all(e.energised))
+            off = next(e.t_s for e in after[on:] if not any(e.energised))
+            delays.append((off - t_sent) * 1000)
+            dec.feed(s.recv(65536))
+            time.sleep(0.1)
+        s.close()
+        # measured from the host's send: transit to the board is in the figure
+        assert min(delays) >= 240, delays
+        assert statistics.median(delays) <= 250, delays
+        if slowdown() < 1.5:  # on a loaded machine the scheduler may be late, not the firmware
+            assert max(delays) <= 252, delays
+
+
+def test_a_reset_by_the_supervisor_reaches_the_next_host_with_its_cause(tmp_path):
+    # 20.7: after repeated task failures the board reset itself and the next host got no fault
+    with virtual_board(tmp_path, telemetry_hz=20) as board:
+        whole = board.imu.read
+        board.imu.read = lambda reg, n: b"\x01" if reg == 0x3B else whole(reg, n)
+        wait(lambda: HARD in [c for _, c in board.resets], 20.0, "the supervisor's reset")
+        board.imu.read = whole
+        wait_for_tcp(board.tcp_port, board)
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        try:
+            robot.hold(0.3)
+            faults = [f.fields() for f in robot.faults if f.fields()["code"] == schema.FAULT_RESET]
+            assert [f["detail"] for f in faults] == [(1 + 1) << 8 | HARD], robot.faults
+        finally:
+            robot.port.close()
+        # a reset into maintenance mode, asked for, is not a fault: and nor is a power-on
+        board.power_cycle()
+        wait(lambda: len(board.resets) >= 3, what="the power cycle")
+        wait_for_tcp(board.tcp_port, board)
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        try:
+            robot.hold(0.3)
+            assert codes(robot) == []
+        finally:
+            robot.port.close()
+
+
+def test_telemetry_reports_motor_speeds_rounded_as_the_spec_says(tmp_path):
+    # 20.9: m * 127 // 32767 floored: set_speeds -0.2 read back as -26/127, the spec gives -25
+    with virtual_board(tmp_path, telemetry_hz=50) as board:
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        try:
+            robot.command("set_speeds", m1=-0.2, m2=0.5, m3=-1.0, ttl_ms=0)
+            robot.hold(0.6)  # past the start's kick at full speed
+            raw = robot.telemetry.raw
+            names = [f[0] for f in schema.BY_NAME["telemetry"][3]]
+            m = [raw[names.index(n)] for n in ("m1", "m2", "m3")]
+            assert m == [-25, 64, -127], m
+            robot.stop()
+        finally:
+            robot.port.close()
+
+
+def test_a_usb_host_that_stops_reading_stalls_nothing(tmp_path):
+    # 20.10: a blocking write to the USB serial inside the link task stopped every task, the
+    # watchdog's feeding with them, when the host stopped reading
+    root = make_root(tmp_path / "board", telemetry_hz=500)
+    with VirtualBoard(root) as board:
+        robot = StrutRobot(board.device)
+        try:
+            robot.hold(0.5)
+            time.sleep(10.0)  # the host reads nothing: the USB FIFO and the pty's buffers fill
+            assert [c for _, c in board.resets] == [1]
+            robot.hold(0.5)
+            robot.set_speeds([0.3, 0.3, 0.3])  # answered as before
+            robot.hold(0.2)
+            assert all(board.energised())
+            robot.stop()
+        finally:
+            robot.close()
+
+
+def test_frames_stay_whole_when_the_host_reads_slower_than_the_board_sends(tmp_path):
+    # a host that reads in bursts: the board drops what its socket cannot take, frames whole
+    # and the connection kept (partial writes themselves: fw_test_links.py)
+    with virtual_board(tmp_path, telemetry_hz=500) as board:
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
+        s.connect(("127.0.0.1", board.tcp_port))
+        s.sendall(b"\x00" + encode("get_info", 0))
+        dec = StreamDecoder()
+        got = []
+        for _ in range(4):
+            time.sleep(1.0)  # not reading: the board's send buffer fills
+            s.setblocking(False)
+            try:
+                while True:
+                    data = s.recv(65536)
+                    if not data:
+                        break
+                    got += dec.feed(data)
+            except BlockingIOError:
+                pass
+            s.setblocking(True)
+        s.close()
+        bad = {k: v for k, v in dec.counters.items() if v and k != "frames"}
+        assert sum(m.name == "telemetry" for m in got) > 100
+        assert not bad, bad
+
+
+def test_a_new_tcp_host_is_answered_before_its_get_info(tmp_path):
+    # 20.10: the seq filter kept the old host's numbering: a new host's first commands (seq 0,
+    # 1, ...) were dropped without an answer until its get_info
+    with virtual_board(tmp_path, telemetry_hz=0) as board:
+        first = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        for _ in range(20):  # its seq goes past 0..19
+            first.command("heartbeat", host_ms=0)
+        first.port.close()
+        s = socket.create_connection(("127.0.0.1", board.tcp_port))
+        s.sendall(b"\x00" + encode("stop", 0))
+        dec = StreamDecoder()
+        got = []
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < scaled(1.0) and not got:
+            s.settimeout(0.2)
+            try:
+                got = [m for m in dec.feed(s.recv(4096)) if m.name in ("ack", "nack")]
+            except TimeoutError:
+                pass
+        s.close()
+        assert [(m.name, m.fields()["acked_seq"]) for m in got] == [("ack", 0)]
