@@ -41,9 +41,9 @@ gc.collect()
 a0 = gc.mem_alloc()
 t = ticks_us()
 for _ in range(N):
-    auth.last = {}  # each time as the first command of its link: checked in full
+    auth.forget_links()  # each time as the first command of its link: checked in full
     auth.floor = 0
-    auth.reserved = 1 << 47  # no flash write inside the timing
+    auth.reserved = (1 << 48) - 1  # no flash write inside the timing (a host counter is ~2^47)
     r = auth.check(cd.pkt, cd.sig_off)
 check_us = ticks_diff(ticks_us(), t) / N
 alloc = (gc.mem_alloc() - a0) / N

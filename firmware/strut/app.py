@@ -217,7 +217,7 @@ class Board:
             if self._calibrating() or self.reboot_at is not None:
                 self._answer(False, c.seq, msg_id, schema.ERR_BUSY, True)
                 return False
-            self.motors.set((v[0], v[1], v[2]), self.now_ms)
+            self.motors.set(v, self.now_ms)  # m1..m3 are v[0:3]: no tuple made
             self.ttl_until = ticks_add(self.now_ms, v[3] or self.default_ttl_ms)
         elif msg_id == _STOP:
             self.stop()

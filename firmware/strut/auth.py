@@ -3,11 +3,14 @@
 # reopen a replay window.
 #
 # A board with the file `tensegrity.key` (32 bytes, written by `tensegrity flash`) acts only on
-# commands signed with it. Verifying allocates (hashlib objects, the 48-bit counter): commands
-# come at tens per second, not at the IMU's rate.
+# commands signed with it. Checking a command allocates nothing: the MAC is computed in
+# preallocated state (hmac256.py), and counters stay 6-byte little-endian strings (48 bits are
+# a heap object on a 32-bit port) compared byte by byte. Only the rare paths allocate: the
+# floor's write to flash (once per RESERVE), a ninth link, and what identity reports.
 
-import hashlib
 from time import ticks_diff
+
+from hmac256 import Hmac
 
 from micropython import const
 
@@ -39,28 +42,63 @@ def load_key(path=KEY_PATH):
     return key
 
 
-def hmac_sha256(ipad, opad, data, n):
-    """HMAC-SHA256 of data[0:n] with the key's pads (64 bytes each)."""
-    h = hashlib.sha256(ipad)
-    h.update(memoryview(data)[:n])
-    o = hashlib.sha256(opad)
-    o.update(h.digest())
-    return o.digest()
+def _cmp(a, ai, b, bi):
+    """Compare the 48-bit little-endian counters a[ai:ai+6] and b[bi:bi+6]: -1, 0 or 1."""
+    for i in range(5, -1, -1):
+        x = a[ai + i]
+        y = b[bi + i]
+        if x != y:
+            return -1 if x < y else 1
+    return 0
+
+
+def _to_int(b, i=0):
+    return int.from_bytes(bytes(b[i : i + 6]), "little")
+
+
+def _put(b, i, value):
+    for k in range(6):
+        b[i + k] = (value >> (8 * k)) & 0xFF
 
 
 class Auth:
     def __init__(self, key, floor_path=FLOOR_PATH):
-        k = bytearray(64)
-        for i in range(len(key)):
-            k[i] = key[i]
-        self.ipad = bytes(b ^ 0x36 for b in k)
-        self.opad = bytes(b ^ 0x5C for b in k)
+        self.hmac = Hmac(key)
         self.floor_path = floor_path
-        self.floor = self._read_floor()  # no counter at or below it is accepted
-        self.reserved = self.floor  # what the flash holds: counters up to it need no write
-        self.last = {}  # link id -> the last counter accepted from it
+        self._floor = bytearray(6)  # no counter at or below it is accepted
+        self._reserved = bytearray(6)  # what the flash holds: counters up to it need no write
+        self.floor = self._read_floor()
+        self.reserved = self.floor
+        # per link: its id, then the last counter accepted from it (6 bytes); _links in use
+        self._last = bytearray(7 * _MAX_LINKS)
+        self._links = 0
         self.refused = 0
         self._fault_ms = None
+
+    # the counters as integers, for what is rare: identity, tests, the floor file
+    @property
+    def floor(self):
+        return _to_int(self._floor)
+
+    @floor.setter
+    def floor(self, value):
+        _put(self._floor, 0, value)
+
+    @property
+    def reserved(self):
+        return _to_int(self._reserved)
+
+    @reserved.setter
+    def reserved(self, value):
+        _put(self._reserved, 0, value)
+
+    def last(self):
+        """{link id: the last counter accepted from it}"""
+        return {self._last[7 * j]: _to_int(self._last, 7 * j + 1) for j in range(self._links)}
+
+    def forget_links(self):
+        """As after a reboot: only the floor is left."""
+        self._links = 0
 
     def _read_floor(self):
         try:
@@ -81,32 +119,54 @@ class Auth:
         """OK, or why the command in pkt is refused (UNSIGNED, BAD_TAG, REPLAYED)."""
         if sig_off < 0:
             return UNSIGNED
-        tag = hmac_sha256(self.ipad, self.opad, pkt, sig_off + 7)
+        mac = self.hmac.mac
+        self.hmac.digest(pkt, sig_off + 7)
         diff = 0
         for i in range(_TAG_LEN):  # all six bytes, whatever the first differing one
-            diff |= tag[i] ^ pkt[sig_off + 7 + i]
+            diff |= mac[i] ^ pkt[sig_off + 7 + i]
         if diff:
             return BAD_TAG
         link = pkt[sig_off]
-        counter = int.from_bytes(pkt[sig_off + 1 : sig_off + 7], "little")
-        if counter <= self.last.get(link, self.floor):
+        at = sig_off + 1  # the counter in the packet
+        last = self._last
+        slot = -1
+        for j in range(self._links):
+            if last[7 * j] == link:
+                slot = j
+                break
+        if slot >= 0:
+            if _cmp(pkt, at, last, 7 * slot + 1) <= 0:
+                return REPLAYED
+        if _cmp(pkt, at, self._floor, 0) <= 0:
             return REPLAYED
-        if counter > self.reserved:
+        if _cmp(pkt, at, self._reserved, 0) > 0:
             # persist before acting: after a reset no counter up to here is taken again
-            self.reserved = min(counter + RESERVE, _COUNTER_MAX)
-            self._write_floor(self.reserved)
-        if link not in self.last and len(self.last) >= _MAX_LINKS:
-            # forget the quietest link; the floor rises to its counter, so nothing it sent
-            # can come back
-            old = min(self.last, key=lambda k: self.last[k])
-            self.floor = max(self.floor, self.last.pop(old))
-        self.last[link] = counter
+            reserved = min(_to_int(pkt, at) + RESERVE, _COUNTER_MAX)
+            self._write_floor(reserved)
+            self.reserved = reserved
+        if slot < 0:
+            if self._links < _MAX_LINKS:
+                slot = self._links
+                self._links += 1
+            else:
+                # forget the quietest link; the floor rises to its counter, so nothing it
+                # sent can come back
+                slot = 0
+                for j in range(1, self._links):
+                    if _cmp(last, 7 * j + 1, last, 7 * slot + 1) < 0:
+                        slot = j
+                if _cmp(last, 7 * slot + 1, self._floor, 0) > 0:
+                    for k in range(6):
+                        self._floor[k] = last[7 * slot + 1 + k]
+            last[7 * slot] = link
+        for k in range(6):
+            last[7 * slot + 1 + k] = pkt[at + k]
         return OK
 
     def highest(self):
         """The counter a host must exceed on every link: told in identity (SPEC.md 7)."""
         h = self.floor
-        for c in self.last.values():
+        for c in self.last().values():
             h = max(h, c)
         return h
 

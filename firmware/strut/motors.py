@@ -76,7 +76,8 @@ class Motors:
             self.drivers[i].set(0)
 
     def set(self, speeds, now_ms):
-        """New targets (raw ints); kicks the motors that start above the threshold."""
+        """New targets (raw ints, speeds[0:n]); kicks the motors that start above the
+        threshold."""
         for i in range(self.n):
             s = speeds[i]
             if s < -FULL or s > FULL:

@@ -32,12 +32,14 @@ class FakeLink:
 
 def sign(key, data):
     """The 6-byte tag of SPEC.md 7: HMAC-SHA256(key, data), first 48 bits."""
-    from auth import hmac_sha256
+    import hashlib  # MicroPython's: a second implementation beside the firmware's hmac256
 
     k = bytes(key) + bytes(64 - len(key))
-    ipad = bytes(b ^ 0x36 for b in k)
-    opad = bytes(b ^ 0x5C for b in k)
-    return hmac_sha256(ipad, opad, data, len(data))[:6]
+    inner = hashlib.sha256(bytes(b ^ 0x36 for b in k))
+    inner.update(data)
+    outer = hashlib.sha256(bytes(b ^ 0x5C for b in k))
+    outer.update(inner.digest())
+    return outer.digest()[:6]
 
 
 class Host:

@@ -75,3 +75,69 @@ def test_clamped_encoding_allocates_nothing():
         vals[4] = 40000 + k
         c.encode(0x82, k & 0xFF, vals, None, True)
     assert gc.mem_alloc() - a == 0, gc.mem_alloc() - a
+
+
+class Replay:
+    """A link that hands out prepared bytes and drops what the board sends: no allocation."""
+
+    def __init__(self, data):
+        self.data = data
+        self.at = 0
+
+    def readinto(self, buf):
+        n = min(len(buf), len(self.data) - self.at)
+        if n <= 0:
+            return None
+        for i in range(n):
+            buf[i] = self.data[self.at + i]
+        self.at += n
+        return n
+
+    def write(self, buf, n):
+        pass
+
+    def new_session(self):
+        return False
+
+
+def test_signed_commands_allocate_nothing():
+    # SPEC.md 7 on a board with a key: checking and acting on signed heartbeats and set_speeds,
+    # and refusing wrongly signed ones, allocate nothing (hashlib made ~500 B per command)
+    from auth import Auth
+    from motors import DRV8833, FULL, Motors
+
+    class NullPWM:  # the fakes' PWM records every duty (a list that grows): not here
+        def freq(self, f=None):
+            return 20000
+
+        def duty_u16(self, d=None):
+            return 0
+
+    key = bytes(range(32))
+    board, link, host, pwms = setup()
+    board.motors = Motors([DRV8833(NullPWM(), NullPWM()) for _ in range(3)], kick_ms=0)
+    board.auth = Auth(key, "/tmp/fw_test_alloc_%d.ctr" % __import__("time").ticks_us())
+    gc.collect()
+    frames = bytearray(48 * 40)  # room for them all: no growth, no fragments
+    n = 0
+    for k in range(1, 49):
+        if k % 3 == 0:
+            f = host.frame(0x01, k & 0xFF, (FULL // 2, -FULL // 3, 1000, 0), key=key)
+        elif k % 7 == 0:
+            f = host.frame(0x03, k & 0xFF, (k,), key=bytes(32))  # the wrong key
+        else:
+            f = host.frame(0x03, k & 0xFF, (k,), key=key)
+        frames[n : n + len(f)] = f
+        n += len(f)
+    frames = memoryview(frames)[:n]
+    board.link = Replay(frames)
+    for t in range(6):  # the first commands: the floor's write to flash, the link's slot
+        board.poll(1000 + t)
+    gc.collect()
+    a = gc.mem_alloc()
+    t = 1006
+    while board.link.at < len(frames):
+        board.poll(t)
+        t += 1
+    assert board.running() and board.auth.refused == 4
+    assert gc.mem_alloc() - a == 0, gc.mem_alloc() - a

@@ -12,8 +12,9 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 MODULES = sorted(p.stem for p in HERE.glob("fw_test_*.py"))
 #: a small heap for the firmware's modules compiled from source with one test module beside
-#: them: a canary for the firmware's growth (benchmarks/firmware_heap.py measures the boot)
-SMALL_HEAP = "104k"
+#: them: a canary for the firmware's growth (benchmarks/firmware_heap.py measures the boot).
+#: 104k until the allocation-free HMAC (hmac256.py: viper code to compile) took 2 KB more
+SMALL_HEAP = "106k"
 
 
 def run(module: str, heap: str | None = None) -> subprocess.CompletedProcess:

@@ -41,8 +41,8 @@ def on_message(c):
         o = c.sig_off
         msg["signature"] = {"link_id": p[o], "counter": int.from_bytes(p[o + 1 : o + 7], "little")}
         if pads is not None:
-            tag = auth.hmac_sha256(pads[0], pads[1], p, o + 7)
-            msg["signature"]["valid"] = bytes(tag[:6]) == bytes(p[o + 7 : o + 13])
+            pads.digest(p, o + 7)
+            msg["signature"]["valid"] = bytes(pads.mac[:6]) == bytes(p[o + 7 : o + 13])
     out.append(msg)
 
 
@@ -66,7 +66,7 @@ def set_key(hexkey):
         pads = None
         return
     a = auth.Auth(binascii.unhexlify(hexkey), "/tmp/mp_codec_server.ctr")
-    pads = (a.ipad, a.opad)
+    pads = a.hmac
 
 
 cd = codec.Codec(on_message)
