@@ -42,10 +42,13 @@ MARCH = {"esp32": "xtensawin", "esp32s3": "xtensawin", "rp2": "armv6m", "unix": 
 MPY_ARCH = {"x64": 2, "armv6m": 4, "armv7emsp": 7, "xtensawin": 10}
 
 
-def compile_mpy(files: list[tuple[Path, str]], mcu: str, out_dir: Path) -> list[tuple[Path, str]]:
+def compile_mpy(
+    files: list[tuple[Path, str]], mcu: str, out_dir: Path, march: str | None = None
+) -> list[tuple[Path, str]]:
     """strut/*.py precompiled with mpy-cross for the board's architecture (less RAM at import:
-    the board does not compile them). boot.py, main.py and config.json stay as they are."""
-    march = MARCH.get(mcu)
+    the board does not compile them). boot.py, main.py and config.json stay as they are.
+    `march` names mpy-cross's architecture where the MCU's is not the one (an x86 build)."""
+    march = march or MARCH.get(mcu)
     if march is None:
         raise FlashError(f"no mpy-cross architecture for MCU {mcu!r}")
     out: list[tuple[Path, str]] = []

@@ -53,6 +53,7 @@ class VirtualBoard:
         uid: bytes = b"\x00\x00\x00\x00\x00\x00\x00\x2a",
         imu: Mpu6050 | None = None,
         heap: str | None = None,
+        interpreter: str | None = None,
     ) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
@@ -64,6 +65,8 @@ class VirtualBoard:
         self.imu = imu if imu is not None else Mpu6050()
         self.i2c_devices: dict[int, Any] = {Mpu6050.ADDRESS: self.imu}
         self.heap = heap
+        #: the MicroPython unix port to run (a 32-bit build, say); default: this environment's
+        self.interpreter = interpreter
         self.events: list[Event] = []
         self.console = bytearray()  # what the interpreter printed, last 64 KB
         self.resets: list[tuple[float, int]] = []
@@ -257,7 +260,7 @@ class VirtualBoard:
             "VBOARD_UID": self.uid.hex(),
             "VBOARD_RUN_MAIN": "0" if self._raw_repl else "1",
         }
-        cmd = [micropython_command()]
+        cmd = [self.interpreter or micropython_command()]
         if self.heap:
             cmd += ["-X", f"heapsize={self.heap}"]
         cmd += ["-i", str(virtual_hardware_dir() / "_boot.py")]
