@@ -178,12 +178,56 @@ def accuracy_table(n_states):
         )
 
 
+def large_table(n_obs: int, n_asks: int) -> None:
+    """ask() with n_obs observations: the median over n_asks suggestions in a row, each told
+    before the next, so that the refits (each time the data grow by a seventh) are counted
+    where they fall; scikit-optimize's tell() + ask() over the same data beside it."""
+    print(
+        f"\nsuggestion time at {n_obs} observations (Hartmann-3, random data, then"
+        f" {n_asks} suggestions told in turn; refits included)"
+    )
+    print(f"{'optimiser':46s} {'median ms':>10s} {'max ms':>9s}")
+    rng = np.random.default_rng(0)
+    X0 = rng.uniform(size=(n_obs, 3))
+    for name, algorithm in (
+        ("this engine, modern, prior", "bo-prior"),
+        ("this engine, modern, no prior", "bo"),
+    ):
+        opt = make_optimizer(algorithm, get_profile("modern"), 0)
+        for x in X0:
+            opt.tell(x, f(x))
+        opt.ask()  # the fit at n_obs: the run has been going
+        times = []
+        for _ in range(n_asks):
+            t = time.perf_counter()
+            x = opt.ask()
+            times.append(time.perf_counter() - t)
+            opt.tell(x, f(x))
+        print(f"{name:46s} {np.median(times) * 1e3:10.1f} {max(times) * 1e3:9.1f}")
+    from skopt import Optimizer
+
+    sk = Optimizer([(0.0, 1.0)] * 3, base_estimator="GP", n_initial_points=10, random_state=0)
+    sk.tell([list(x) for x in X0], [-f(x) for x in X0])
+    times = []
+    for _ in range(min(n_asks, 5)):
+        t = time.perf_counter()
+        x = sk.ask()
+        sk.tell(x, -f(x))
+        times.append(time.perf_counter() - t)
+    print(
+        f"{'scikit-optimize Optimizer (GP), tell + ask':46s} {np.median(times) * 1e3:10.1f}"
+        f" {max(times) * 1e3:9.1f}"
+    )
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--states", type=int, default=36)
+    ap.add_argument("--large", type=int, default=500, help="observations for the large table")
     args = ap.parse_args()
     speed_table(args.seeds)
+    large_table(args.large, 40)
     accuracy_table(args.states)
 
 

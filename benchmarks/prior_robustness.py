@@ -8,10 +8,11 @@ in the same run.
 For each function: the median best value found after `trials` evaluations over `seeds` seeds
 (higher is better; every function is maximised over [0, 1]^3), per method, and whether the
 modern profile with the prior is at least as good as the paper's BO with prior (corner
-landscapes) or as BO without prior and as skopt (the others): not worse by a two-tailed
-Mann-Whitney test at p < 0.05 over the seeds. --sim adds the simulated robot
-(the default model, its intact variant: each evaluation is a 3-s trial). Also the median
-suggestion time of `modern` with the prior at 30 observations.
+landscapes) or as BO without prior and as skopt (the others, and `poor-corners`: a family,
+one landscape per seed, whose corners are all poor, with noise, where a wrong prior must cost
+nothing): not worse by a two-tailed Mann-Whitney test at p < 0.05 over the seeds. --sim adds
+the simulated robot (the default model, its intact variant: each evaluation is a 3-s trial).
+Also the median suggestion time of `modern` with the prior at 30 observations.
 """
 
 from __future__ import annotations
@@ -36,11 +37,21 @@ METHODS = (
 )
 CORNER_LANDSCAPES = ("corners", "sim:intact")
 STANDARD = ("branin", "hartmann3", "ackley3", "rosenbrock3", "levy3", "far")
+#: a family where the corner prior is wrong (learn/functions.py poor_corners: optimum 10
+#: inside, corners at most 2), one landscape per seed, noise sd 1 (10% of the range); scored by
+#: the true value of the gait each method observed best, not by its lucky sample
+WRONG_PRIOR = ("poor-corners",)
 
 
 def evaluate(function: str, seed: int):
     """f(x) for one seed of one landscape (the simulated robot: a trial, its noise drawn from
-    the seed and the attempt)."""
+    the seed and the attempt); for a noisy family, (noisy f, true f)."""
+    if function == "poor-corners":
+        from tensegrity.learn.functions import poor_corners
+
+        true = poor_corners(seed)
+        noise = np.random.default_rng(seed)
+        return (lambda x: true(x) + float(noise.normal(0.0, 1.0))), true
     if function.startswith("sim:"):
         from tensegrity.sim.robot import SimRobot
 
@@ -61,6 +72,9 @@ def evaluate(function: str, seed: int):
 def run(args: tuple[str, str, int, int]) -> tuple[str, str, int, float, list[float]]:
     function, method, seed, trials = args
     f = evaluate(function, seed)
+    true = None
+    if isinstance(f, tuple):
+        f, true = f
     if method == "skopt gp_minimize":
         import warnings
 
@@ -70,7 +84,8 @@ def run(args: tuple[str, str, int, int]) -> tuple[str, str, int, float, list[flo
         warnings.filterwarnings("ignore", "The objective has been evaluated", UserWarning)
 
         res = gp_minimize(lambda x: -f(x), [(0.0, 1.0)] * 3, n_calls=trials, random_state=seed)
-        return function, method, seed, float(-res.fun), []
+        best = float(-res.fun) if true is None else true(np.asarray(res.x))
+        return function, method, seed, best, []
     from tensegrity.learn import get_profile, make_optimizer
 
     if method == "random":
@@ -89,6 +104,8 @@ def run(args: tuple[str, str, int, int]) -> tuple[str, str, int, float, list[flo
     t = time.perf_counter()
     opt.ask()
     times.append(time.perf_counter() - t)
+    if true is not None:
+        return function, method, seed, true(opt.X[int(np.argmax(opt.y))]), times
     return function, method, seed, float(opt.y.max()), times
 
 
@@ -96,7 +113,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--trials", type=int, default=30)
-    ap.add_argument("--functions", nargs="*", default=["corners", *STANDARD])
+    ap.add_argument("--functions", nargs="*", default=["corners", *WRONG_PRIOR, *STANDARD])
     ap.add_argument("--sim", action="store_true", help="add the simulated robot (slow)")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--out", type=Path, help="write every seed's best value here (JSON)")
@@ -120,6 +137,8 @@ def main() -> int:
         med = {m: float(np.median(results[(function, m)])) for m in METHODS}
         if function in CORNER_LANDSCAPES:
             refs = ["paper bo-prior"]
+        elif function in WRONG_PRIOR:
+            refs = ["modern bo", "skopt gp_minimize"]
         else:
             refs = ["paper bo", "modern bo", "skopt gp_minimize"]
         # "at least as good": not worse by a two-tailed Mann-Whitney test at p < 0.05 (a

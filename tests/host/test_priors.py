@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 from tensegrity.learn import get_profile, make_optimizer
-from tensegrity.learn.functions import corners, get_function, hartmann3
+from tensegrity.learn.functions import corners, get_function, hartmann3, poor_corners
 from tensegrity.learn.gp import Matern52
-from tensegrity.learn.means import ConstantMean, corner_prior
+from tensegrity.learn.means import ConstantMean, corner_points, corner_prior
 from tensegrity.learn.optimizer import fit_hyperparameters, negative_lml, refit_point
 from tensegrity.learn.priors import PriorData, PriorError, load_map, save_map
 
@@ -35,11 +35,14 @@ def test_residuals_sharing_an_offset_keep_their_variance():
 
 
 def test_modern_with_the_prior_leaves_the_corners_where_they_are_not_best():
-    opt = learn("bo-prior", "modern", hartmann3, seed=1)
-    assert len({tuple(np.round(x, 3)) for x in opt.X}) > 15  # not cycling the 8 corners
-    assert opt.y.max() > 3.8  # of 3.86
-    weight, _ = opt.prior_weights
-    assert weight < 0.5  # the corner prior, wrong here, was given little weight
+    best = []
+    for seed in range(5):
+        opt = learn("bo-prior", "modern", hartmann3, seed=seed)
+        assert len({tuple(np.round(x, 3)) for x in opt.X}) > 15  # not cycling the 8 corners
+        weight, _ = opt.prior_weights
+        assert weight < 0.5  # the corner prior, wrong here, was given little weight or none
+        best.append(opt.y.max())
+    assert np.median(best) > 3.8  # of 3.86
 
 
 def test_modern_with_the_prior_trusts_it_where_it_is_right():
@@ -377,3 +380,75 @@ def test_modern_tries_a_maps_best_gaits_before_trusting_it():
         opt.tell(x, 1.0)
     np.testing.assert_allclose(told[profile.n_init_prior], X[0])
     np.testing.assert_allclose(told[profile.n_init_prior + 1], X[2])
+
+
+@pytest.mark.parametrize("profile", ["modern", "paper", "authors-2018"])
+@pytest.mark.parametrize("algorithm", ["bo", "bo-prior"])
+@pytest.mark.parametrize("big", [1e200, 1e308])
+def test_finite_but_huge_values_are_standardised_not_a_crash(profile, algorithm, big):
+    # LinAlgError (singular matrix) in the modern fit, IndexError in the paper's maximiser
+    opt = make_optimizer(algorithm, get_profile(profile), 1)
+    rng = np.random.default_rng(1)
+    for _ in range(12):
+        x = opt.ask()
+        assert x.shape == (3,) and np.all((x >= 0) & (x <= 1))
+        opt.tell(x, float(rng.uniform(0, big)))
+    x = opt.ask()
+    assert np.all(np.isfinite(x)) and np.all((x >= 0) & (x <= 1))
+
+
+def test_a_robot_s_speeds_are_modelled_as_before_the_standardisation():
+    from tensegrity.learn.optimizer import SAFE_MAGNITUDE, data_scale
+
+    assert data_scale(np.array([0.0, 0.3, -0.6])) == 1.0  # metres per trial: untouched
+    s = data_scale(np.array([3e306]))
+    assert s > 1 and 3e306 / s <= SAFE_MAGNITUDE and np.log2(s) == int(np.log2(s))
+
+
+@pytest.mark.parametrize("value", [0.0, 5.0])
+def test_every_value_equal_explores_instead_of_repeating_the_told_gaits(value):
+    # with all values alike the fitted model is flat: the 8 told corners came back 20 in 20
+    from tensegrity.learn.means import corner_points
+
+    repeats = 0
+    for seed in range(4):
+        opt = make_optimizer("bo", get_profile("modern"), seed)
+        for c in corner_points(3):
+            opt.tell(c, value)
+        for _ in range(6):
+            x = opt.ask()
+            repeats += any(np.abs(x - q).max() < 1e-3 for q in opt.X)
+            opt.tell(x, value)
+    assert repeats == 0
+
+
+def test_claims_the_data_contradict_are_not_offered_at_any_size_of_data():
+    # "claims first" offered an untried corner whatever the data said, even at 500 observations
+    f = poor_corners(3)
+    opt = make_optimizer("bo-prior", get_profile("modern"), 0)
+    for x in np.random.default_rng(0).uniform(size=(40, 3)):
+        opt.tell(x, f(x))
+    x = opt.ask()
+    assert opt.prior_weights[0] < 0.5
+    assert not any(np.abs(x - c).max() < 1e-9 for c in corner_points(3))
+
+
+def test_a_prior_the_data_contradict_is_dropped_and_costs_little():
+    # two poor corners tried, the others left: BO without prior from there on
+    f = poor_corners(5)
+    noise = np.random.default_rng(5)
+    opt = make_optimizer("bo-prior", get_profile("modern"), 5)
+    for _ in range(30):
+        x = opt.ask()
+        opt.tell(x, f(x) + noise.normal(0, 1.0))
+    corners_tried = sum(any(np.abs(x - c).max() < 1e-9 for c in corner_points(3)) for x in opt.X)
+    assert corners_tried < 8
+    assert not opt.prior_credible() and opt.prior_weights == (0.0, 0.0)
+
+
+def test_the_poor_corner_landscapes_are_what_they_say():
+    for seed in range(40):
+        f = poor_corners(seed)
+        assert max(f(c) for c in corner_points(3)) <= 2.0
+        X = np.random.default_rng(seed).uniform(size=(4000, 3))
+        assert max(f(x) for x in X) > 6.0

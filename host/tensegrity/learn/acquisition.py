@@ -12,6 +12,9 @@ from .gp import GaussianProcess
 from .profiles import MAXIMISER_NAMES
 
 _TINY_VAR = 1e-12
+#: observations up to which the full Sobol screen is used, and the smallest screen
+SCREEN_FULL_N = 256
+SCREEN_MIN = 256
 
 
 class Objective(Protocol):
@@ -98,8 +101,15 @@ class SobolLbfgsb:
         near: np.ndarray | None = None,
     ) -> np.ndarray:
         # a Sobol set with a random shift modulo 1 (Cranley-Patterson rotation): randomised
-        # like a scrambled one at a tenth of the cost
-        screen = (_sobol(dim, self.n_screen) + rng.uniform(size=dim)) % 1.0
+        # like a scrambled one at a tenth of the cost. Screening costs O(n^2) a point for n
+        # observations: past SCREEN_FULL_N of them the set halves for each doubling of n
+        # (a model of hundreds of trials has narrowed where UCB can peak)
+        n_obs = getattr(getattr(objective, "gp", None), "n", 0)
+        n_screen = self.n_screen
+        while n_obs > SCREEN_FULL_N and n_screen > SCREEN_MIN:
+            n_screen //= 2
+            n_obs //= 2
+        screen = (_sobol(dim, n_screen) + rng.uniform(size=dim)) % 1.0
         # Sobol points avoid the faces, where UCB often peaks (the corners, for the robot)
         parts = [screen, _lattice(dim)]
         if near is not None and len(near):

@@ -98,6 +98,25 @@ class TestFunction:
     best_value: float
 
 
+def poor_corners(seed: int):
+    """One of a family of landscapes where the corner prior is wrong: the optimum (10) lies
+    inside the cube, a second bump (4) elsewhere, and every corner is worth at most 2 (20% of
+    the optimum). `seed` draws the bumps' places and widths. f(x) for one gait, noise-free;
+    benchmarks add their own noise (10% of the range: sd 1)."""
+    r = np.random.default_rng(1000 + seed)
+    c1, w1 = r.uniform(0.3, 0.7, 3), r.uniform(0.15, 0.22)
+    c2, w2 = r.uniform(0.2, 0.8, 3), r.uniform(0.1, 0.2)
+
+    def f(x) -> float:
+        x = np.asarray(x, dtype=float)
+        return float(
+            10.0 * np.exp(-((x - c1) ** 2).sum() / (2 * w1 * w1))
+            + 4.0 * np.exp(-((x - c2) ** 2).sum() / (2 * w2 * w2))
+        )
+
+    return f
+
+
 FUNCTIONS: dict[str, TestFunction] = {
     "hartmann3": TestFunction("hartmann3", hartmann3, (0.114614, 0.555649, 0.852547), 3.86278),
     "corners": TestFunction("corners", corners, (0.04525971, 1.0, 0.04525971), 13.8185294),

@@ -138,7 +138,9 @@ class GaussianProcess:
     def n(self) -> int:
         return int(self.y.shape[0])
 
-    def fit(self, X: np.ndarray, y: np.ndarray) -> GaussianProcess:
+    def fit(self, X: np.ndarray, y: np.ndarray, L: np.ndarray | None = None) -> GaussianProcess:
+        """The posterior given (X, y); `L`: the Cholesky factor of this kernel's K(X, X) plus
+        noise and jitter, if the caller has it already."""
         X = np.asarray(X, dtype=float)
         y = np.asarray(y, dtype=float)
         if X.ndim != 2 or y.ndim != 1 or X.shape[0] != y.shape[0]:
@@ -149,9 +151,11 @@ class GaussianProcess:
         if len(y) == 0:
             self._L, self._alpha = None, np.zeros(0)
             return self
-        K = self.kernel(X, X)
-        K[np.diag_indices_from(K)] += self.noise_var + self.jitter
-        self._L = cholesky(K, lower=True, check_finite=False)
+        if L is None:
+            K = self.kernel(X, X)
+            K[np.diag_indices_from(K)] += self.noise_var + self.jitter
+            L = cholesky(K, lower=True, check_finite=False)
+        self._L = L
         self._alpha = cho_solve((self._L, True), y - self.mean(X), check_finite=False)
         # L^-1 once per fit: predictions then cost matrix products, not triangular solves
         self._Linv = solve_triangular(self._L, np.eye(len(y)), lower=True, check_finite=False)

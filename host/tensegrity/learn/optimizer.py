@@ -175,7 +175,10 @@ class BayesOpt(_AskTell):
         self.failed_fits = 0
         #: the last fitted prior weight and offset (None: not fitted)
         self.prior_weights: tuple[float, float] | None = None
-        self._fits: dict[int, object] = {}
+        #: what model()'s values are multiplied by to be in model units (data_scale)
+        self.model_scale = 1.0
+        self._use_prior = prior
+        self._fits: dict[tuple[int, float, bool], object] = {}
         if maximiser is None:
             maximiser = profile.maximiser
         self.maximiser = make_maximiser(maximiser) if isinstance(maximiser, str) else maximiser
@@ -194,8 +197,30 @@ class BayesOpt(_AskTell):
                 profile.jitter,
             )
 
+    def prior_credible(self) -> bool:
+        """Whether the data still support the prior (profiles that try its claims first): once
+        CREDIBLE_AFTER of its claims have been tried, they must do at least as well, on
+        average, as the median of the random trials (the first n_init_no_prior observations
+        that are not claims: a fair sample of the landscape, where the gaits BO picks later
+        are not). A prior the data contradict is dropped: the model, the initial random
+        trials and the claims are then those of BO without prior. A pure function of the data
+        told, in order (a resumed run decides alike)."""
+        if self._prior_mean is None:
+            return False
+        if not self.profile.corners_first or not self._y:
+            return True
+        X, y = self.X, self.y
+        at = np.zeros(len(y), dtype=bool)
+        for c in self._claims():
+            at |= np.all(np.abs(X - c) < 1e-9, axis=1)
+        sample = ~at
+        sample[self.profile.n_init_no_prior :] = False
+        if at.sum() < CREDIBLE_AFTER or not sample.any():
+            return True
+        return float(np.mean(y[at])) >= float(np.median(y[sample]))
+
     def mean_function(self, y_model: np.ndarray | None = None) -> MeanFunction:
-        if self._prior_mean is not None:
+        if self._prior_mean is not None and self._use_prior:
             return self._prior_mean
         if self.profile.constant_mean is None:
             value = float(np.mean(y_model)) if y_model is not None and len(y_model) else 0.0
@@ -203,21 +228,37 @@ class BayesOpt(_AskTell):
         return ConstantMean(self.profile.constant_mean)
 
     def model(self) -> GaussianProcess:
-        """The GP fitted to the data told so far, in model units."""
+        """The GP fitted to the data told so far, in model units divided by `model_scale`
+        (1 unless the values are beyond SAFE_MAGNITUDE: see data_scale)."""
         p = self.profile
         X = self.X
         y = self.y * p.y_scale
+        scale = data_scale(y)
+        self.model_scale = scale
+        if scale != 1.0:
+            y = y / scale
+        self._use_prior = self.prior_credible()
+        if self._prior_mean is not None and not self._use_prior:
+            self.prior_weights = (0.0, 0.0)  # dropped: the data contradict it
         mean = self.mean_function(y)
+        prior = self._prior_mean is not None and self._use_prior
+        if scale != 1.0 and prior:
+            mean = WeightedMean(mean, 1.0 / scale)  # the prior in the data's units
         kernel = KERNELS[p.kernel](p.length_scale, p.signal_var)
         noise = p.noise_var
-        weighted = self._fit_weights and self._prior_mean is not None and len(y) >= 2
+        weighted = self._fit_weights and prior and len(y) >= 2
         if p.fit_hyperparameters and len(y) >= MIN_FIT:
             s = refit_point(len(y))
-            if s not in self._fits:
+            key = (s, scale, prior)
+            if key not in self._fits:
                 # a pure function of the first s observations: a resumed run fits the same
                 m = self.mean_function(y[:s])
-                self._fits = {s: fit_hyperparameters(X[:s], y[:s], m, p.jitter, weighted, p.kernel)}
-            fitted = self._fits[s]
+                if scale != 1.0 and prior:
+                    m = WeightedMean(m, 1.0 / scale)
+                self._fits = {
+                    key: fit_hyperparameters(X[:s], y[:s], m, p.jitter, weighted, p.kernel)
+                }
+            fitted = self._fits[key]
             if fitted is None:
                 self.failed_fits += 1
             else:
@@ -236,6 +277,7 @@ class BayesOpt(_AskTell):
             weights = fit_weights(lambda B: cho_solve((L, True), B, check_finite=False), y, mean(X))
             mean = WeightedMean(mean, *weights)
             self.prior_weights = weights
+            return GaussianProcess(kernel, mean, noise, p.jitter).fit(X, y, L)
         return GaussianProcess(kernel, mean, noise, p.jitter).fit(X, y)
 
     def acquisition(self, gp: GaussianProcess | None = None) -> UCB:
@@ -245,16 +287,81 @@ class BayesOpt(_AskTell):
     def _suggest(self, n: int, rng: np.random.Generator) -> np.ndarray:
         if n < self.n_init:
             return rng.uniform(size=self.dim)
-        if self.profile.corners_first and self.prior:
+        credible = self.prior_credible()
+        if self.profile.corners_first and self.prior and not credible:
+            # the data contradict the prior: BO without it, its random start included
+            if n < self.profile.n_init_no_prior:
+                return rng.uniform(size=self.dim)
+        acquisition = None
+        if self.profile.corners_first and self.prior and credible:
             # where the prior expects speed, each such gait once, before its weight is trusted:
             # a weight fitted away from the prior's peaks could discount them unseen, and a
-            # map of another robot is most wrong exactly there
+            # map of another robot is most wrong exactly there; only while the data agree,
+            # and, once there are as many other gaits as BO without prior starts from, only
+            # while the weight fitted to them keeps the prior
             tried = self.X
-            for c in self._claims():
-                if not np.any(np.all(np.abs(tried - c) < 1e-9, axis=1)):
-                    return c
+            untried = [c for c in self._claims() if not np.any(np.all(np.abs(tried - c) < 1e-9, 1))]
+            if untried:
+                others = len(self._y) - (len(self._claims()) - len(untried))
+                if others < self.profile.n_init_no_prior:
+                    return untried[0]
+                acquisition = self.acquisition()
+                if self.prior_weights is None or self.prior_weights[0] >= CLAIM_WEIGHT:
+                    return untried[0]
         top = self.X[np.argsort(-self.y, kind="stable")[:4]]
-        return self.maximiser.maximise(self.acquisition(), self.dim, rng, near=top)
+        acquisition = self.acquisition() if acquisition is None else acquisition
+        x = self.maximiser.maximise(acquisition, self.dim, rng, near=top)
+        if self.profile.fit_hyperparameters and _REPEAT_RULE:
+            x = self._new_unless_repeat_pays(acquisition, x, rng)
+        return x
+
+    def _new_unless_repeat_pays(self, acquisition: UCB, x: np.ndarray, rng) -> np.ndarray:
+        """x, unless it is a gait already tried and some untried gait is worth as much to the
+        model: a re-measurement must be worth more than anything new. (A flat or degenerate
+        model, every value equal, otherwise offers the same gaits again and again.)"""
+        X = self.X
+        if not np.any(np.abs(X - x).max(axis=1) < REPEAT_DISTANCE):
+            return x
+        gp = acquisition.gp
+        # a model whose signal is no larger than its noise has found no structure: nothing
+        # says a re-measurement is worth more, so something new is tried
+        structure = gp.kernel.variance > 10.0 * (gp.noise_var + gp.jitter)
+        from scipy.stats import qmc
+
+        candidates = qmc.Sobol(self.dim, scramble=True, seed=rng).random(REPEAT_CANDIDATES)
+        near = np.abs(candidates[:, None, :] - X[None, :, :]).max(axis=2).min(axis=1)
+        candidates = candidates[near >= REPEAT_DISTANCE]
+        if not len(candidates):
+            return x
+        values = acquisition.value(candidates)
+        i = int(np.argmax(values))
+        if not structure or values[i] >= float(acquisition.value(x[None])[0]):
+            return candidates[i]
+        return x
+
+
+#: claims tried before the data may discredit the prior (BayesOpt.prior_credible)
+CREDIBLE_AFTER = 2
+#: the fitted prior weight below which untried claims are no longer offered
+CLAIM_WEIGHT = 0.5
+#: a suggestion this close (max-norm) to a tried gait is a repeat; untried candidates screened
+REPEAT_DISTANCE = 1e-3
+REPEAT_CANDIDATES = 512
+_REPEAT_RULE = True
+
+#: |y| in model units beyond which the model works on y / 2**k (see data_scale)
+SAFE_MAGNITUDE = 1e3
+
+
+def data_scale(y_model: np.ndarray) -> float:
+    """1, or the power of two (exact to divide by) that brings the data's largest magnitude
+    within SAFE_MAGNITUDE: finite but huge values (1e200, 1e308) would otherwise overflow the
+    kernel's algebra or leave every matrix singular. A robot's speeds (metres per trial) are
+    far below it, so every profile computes as before on them."""
+    top = float(np.max(np.abs(y_model))) if len(y_model) else 0.0
+    if not top <= SAFE_MAGNITUDE:
+        return 2.0 ** math.ceil(math.log2(top / SAFE_MAGNITUDE))
+    return 1.0
 
 
 #: a data prior's claims: its best gaits, at most this many, each this far from the others
@@ -323,14 +430,25 @@ def fit_hyperparameters(
         return negative_lml(theta, diff2, y if H is not None else r, jitter, H, prior, kind)[:2]
 
     best_theta, best_value = None, np.inf
-    for length in (0.15, 0.4, 1.0):
-        start = np.r_[np.full(d, np.log(length)), np.log(v0), np.log(v0 * 1e-2)]
+    starts = [
+        np.r_[np.full(d, np.log(length)), np.log(v0), np.log(v0 * 1e-2)]
+        for length in (0.15, 0.4, 1.0)
+    ]
+    options = {}
+    if len(y) > FULL_FIT_N:
+        # each evaluation is O(n^3): the best start only, its iterations bounded (the fit is
+        # rare at this size, and the hyperparameters have settled)
+        values = [objective(start)[0] for start in starts]
+        starts = [starts[int(np.argmin(values))]]
+        options = {"maxiter": FIT_MAXITER}
+    for start in starts:
         res = minimize(
             objective,
             start,
             jac=True,
             method="L-BFGS-B",
             bounds=list(zip(lo, hi, strict=True)),
+            options=options,
         )
         if np.isfinite(res.fun) and res.fun < min(best_value, FAILED):
             best_theta, best_value = res.x, float(res.fun)
@@ -342,6 +460,11 @@ def fit_hyperparameters(
         weights = negative_lml(best_theta, diff2, y, jitter, H, prior, kind)[2]
     return kernel, noise, weights
 
+
+#: observations above which a fit starts from the best of its starts only, and stops after
+#: FIT_MAXITER iterations
+FULL_FIT_N = 120
+FIT_MAXITER = 25
 
 #: what negative_lml gives where K is not positive definite
 FAILED = 1e25
@@ -459,4 +582,5 @@ def recommend(optimizer: RandomSearch | BayesOpt, profile: Profile) -> Recommend
     mu, _ = model_of.model().predict(X)
     i = int(np.argmax(mu))
     same = np.all(X == X[i], axis=1)
-    return Recommendation(X[i].copy(), float(mu[i]) / profile.y_scale, float(y[same].max()))
+    estimate = float(mu[i]) * model_of.model_scale / profile.y_scale
+    return Recommendation(X[i].copy(), estimate, float(y[same].max()))
