@@ -117,7 +117,8 @@ def amplitude(n_gaits: int, seed: int) -> None:
     for k in (1.0, 6.0, 16.0, 25.0):
         params = base.with_(eccentric_moment_g_mm=base.eccentric_moment_g_mm * k)
         robot = SimRobot("intact", params, seed)
-        amp = float(np.median([robot.trial(x, i).marker_z_amplitude_cm for i, x in enumerate(gaits)]))
+        amps = [robot.trial(x, i).marker_z_amplitude_cm for i, x in enumerate(gaits)]
+        amp = float(np.median(amps))
         print(f"  eccentric moment x{k:g}: strut-end amplitude {amp:.2f} cm")
         if chosen is None or abs(amp - 2.3) < abs(chosen[1] - 2.3):
             chosen = (k, amp, params)

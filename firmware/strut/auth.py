@@ -11,7 +11,6 @@
 from time import ticks_diff
 
 from hmac256 import Hmac
-
 from micropython import const
 
 KEY_PATH = "tensegrity.key"
