@@ -105,9 +105,9 @@ def test_modern_fits_hyperparameters_once_it_has_data():
 
 
 def test_marginal_likelihood_gradient_and_value():
+    from tensegrity.learn.fit import negative_lml
     from tensegrity.learn.gp import GaussianProcess, SquaredExponential
     from tensegrity.learn.means import ConstantMean
-    from tensegrity.learn.optimizer import negative_lml
 
     rng = np.random.default_rng(3)
     X, y = rng.uniform(size=(12, 3)), rng.normal(size=12)

@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 from tensegrity.learn import get_profile, make_optimizer
+from tensegrity.learn.fit import fit_hyperparameters, negative_lml, refit_point
 from tensegrity.learn.functions import corners, get_function, hartmann3, poor_corners
 from tensegrity.learn.gp import Matern52
 from tensegrity.learn.means import ConstantMean, corner_points, corner_prior
-from tensegrity.learn.optimizer import fit_hyperparameters, negative_lml, refit_point
 from tensegrity.learn.priors import PriorData, PriorError, load_map, save_map
 
 
@@ -53,11 +53,9 @@ def test_modern_with_the_prior_trusts_it_where_it_is_right():
 
 
 def test_a_fit_whose_starts_all_fail_says_so(monkeypatch):
-    import tensegrity.learn.optimizer as optimizer
+    import tensegrity.learn.fit as fit
 
-    monkeypatch.setattr(
-        optimizer, "negative_lml", lambda theta, *a, **k: (optimizer.FAILED, theta * 0, None)
-    )
+    monkeypatch.setattr(fit, "negative_lml", lambda theta, *a, **k: (fit.FAILED, theta * 0, None))
     X = np.random.default_rng(0).uniform(size=(8, 3))
     assert fit_hyperparameters(X, corners(X) * 0.03, ConstantMean(0.1), 1e-8) is None
     opt = learn("bo", "modern", corners, n=12)
