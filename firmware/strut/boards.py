@@ -74,17 +74,10 @@ DEFAULTS = {
     "imu_rate_hz": 200,
 }
 
-RANGES = {
-    "baud": (1200, 1000000),
-    "tcp_port": (1, 65535),
-    "link_timeout_ms": (50, 250),
-    "telemetry_hz": (0, 500),
-    "pwm_hz": (100, 100000),
-    "kick_ms": (0, 1000),
-    "kick_threshold": (0, 127),
-    "default_ttl_ms": (100, 60000),
-    "imu_rate_hz": (10, 500),
-}
+RANGES = {"baud": (1200, 1000000), "tcp_port": (1, 65535), "link_timeout_ms": (50, 250),
+          "telemetry_hz": (0, 500), "pwm_hz": (100, 100000), "kick_ms": (0, 1000),
+          "kick_threshold": (0, 127), "default_ttl_ms": (100, 60000),
+          "imu_rate_hz": (10, 500)}
 NAME_MAX = 32
 
 
@@ -97,12 +90,12 @@ def check_config(cfg):
         if key == "motor_pins":
             continue  # derived from the board, below
         if key not in DEFAULTS:
-            raise ValueError("unknown config key %r; keys: %s" % (key, ", ".join(sorted(DEFAULTS))))
+            raise ValueError("unknown config key %r; keys: %s"
+                             % (key, ", ".join(sorted(DEFAULTS))))
         out[key] = cfg[key]
     if out["board"] not in BOARDS:
-        raise ValueError(
-            "board must be one of %s, got %r" % (", ".join(sorted(BOARDS)), out["board"])
-        )
+        raise ValueError("board must be one of %s, got %r"
+                         % (", ".join(sorted(BOARDS)), out["board"]))
     if out["link"] not in LINKS:
         raise ValueError("link must be one of %s, got %r" % (", ".join(LINKS), out["link"]))
     for key in RANGES:
@@ -114,14 +107,10 @@ def check_config(cfg):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 5.1:
         raise ValueError("low_battery_v must be a number in 0..5.1, got %r" % (v,))
     name = out["name"]
-    if (
-        not isinstance(name, str)
-        or not 1 <= len(name) <= NAME_MAX
-        or not all(32 <= ord(c) < 127 for c in name)
-    ):
-        raise ValueError(
-            "name must be 1 to %d printable ASCII characters, got %r" % (NAME_MAX, name)
-        )
+    if not isinstance(name, str) or not 1 <= len(name) <= NAME_MAX or not all(
+            32 <= ord(c) < 127 for c in name):
+        raise ValueError("name must be 1 to %d printable ASCII characters, got %r"
+                         % (NAME_MAX, name))
     for key in ("wifi_ssid", "wifi_password", "tcp_host"):
         if not isinstance(out[key], str):
             raise ValueError("%s must be a string" % key)

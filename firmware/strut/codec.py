@@ -31,18 +31,8 @@ C_FLAGS = const(6)
 C_UNKNOWN = const(7)
 C_RANGE = const(8)
 C_OVERSIZE = const(9)
-COUNTER_NAMES = (
-    "frames",
-    "framing",
-    "short",
-    "crc",
-    "length",
-    "version",
-    "flags",
-    "unknown",
-    "range",
-    "oversize",
-)
+COUNTER_NAMES = ("frames", "framing", "short", "crc", "length", "version", "flags", "unknown",
+                 "range", "oversize")
 
 _CODE_SIZE = {"b": 1, "B": 1, "h": 2, "H": 2, "i": 4, "I": 4, "Q": 8}
 _CODE_NUM = {"b": 0, "B": 1, "h": 2, "H": 3, "i": 4, "I": 5, "Q": 6}
@@ -479,7 +469,7 @@ class Codec:
         if _unpack(pkt, spec.layout, spec.limits, self.vals) >= 0:
             return self._fail(C_RANGE)
         if spec.big_off >= 0:
-            self.big = int.from_bytes(pkt[spec.big_off : spec.big_off + 8], "little")
+            self.big = int.from_bytes(pkt[spec.big_off:spec.big_off + 8], "little")
             if self.big > spec.big_high:
                 return self._fail(C_RANGE)
         self.sig_off = _HEADER_LEN + plen if signed else -1

@@ -18,17 +18,8 @@ from tensegrity.robots.strut import StrutRobot
 from tensegrity.vboard import HARD, VirtualBoard
 from tensegrity_protocol import schema
 
-from tests.firmware.virtual import make_root, virtual_board, wait_for_tcp
+from tests.firmware.virtual import make_root, virtual_board, wait, wait_for_tcp
 from tests.timing import scaled, slowdown
-
-
-def wait(cond, timeout_s=10.0, what="condition"):
-    deadline = time.monotonic() + scaled(timeout_s)
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{what}: not within {timeout_s} s")
 
 
 def codes(robot):

@@ -12,19 +12,9 @@ from tensegrity.robots.strut import StrutRobot
 from tensegrity.vboard import PWRON, SOFT, WDT, VirtualBoard
 from tensegrity_protocol import schema
 
-from tests.firmware.virtual import make_root, virtual_board
-from tests.timing import scaled
+from tests.firmware.virtual import make_root, virtual_board, wait
 
 PROFILES = ("tinypico", "esp32s3", "picow", "virtual")
-
-
-def wait(cond, timeout_s=10.0, what="condition"):
-    deadline = time.monotonic() + scaled(timeout_s)
-    while time.monotonic() < deadline:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"{what}: not within {timeout_s} s")
 
 
 def console(board):

@@ -15,6 +15,16 @@ from tensegrity.vboard import VirtualBoard, install_firmware
 from tests.timing import scaled
 
 
+def wait(cond, timeout_s: float = 10.0, what: str = "condition") -> None:
+    """Until cond() holds, or an AssertionError naming `what` after timeout_s (scaled)."""
+    deadline = time.monotonic() + scaled(timeout_s)
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{what}: not within {timeout_s} s")
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
