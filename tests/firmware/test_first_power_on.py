@@ -95,9 +95,8 @@ def test_an_imu_that_fails_at_construction_in_an_unexpected_way_leaves_the_firmw
         try:
             with pytest.raises(Exception, match="IMU"):
                 robot.calibrate_imu(100)
-            robot.set_speeds([0.8, 0.8, 0.8])
-            robot.hold(0.3)
-            assert all(board.energised())
+            robot.set_speeds([0.8, 0.8, 0.8])  # acked: the motors run without the IMU
+            wait(lambda: all(board.energised()), 2.0, "the gait")
             robot.stop()
         finally:
             robot.close()
@@ -248,8 +247,7 @@ def test_a_usb_host_that_stops_reading_stalls_nothing(tmp_path):
             assert [c for _, c in board.resets] == [1]
             robot.hold(0.5)
             robot.set_speeds([0.3, 0.3, 0.3])  # answered as before
-            robot.hold(0.2)
-            assert all(board.energised())
+            wait(lambda: all(board.energised()), 2.0, "the gait")
             robot.stop()
         finally:
             robot.close()
