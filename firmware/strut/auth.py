@@ -6,7 +6,8 @@
 # commands signed with it. Checking a command allocates nothing: the MAC is computed in
 # preallocated state (hmac256.py), and counters stay 6-byte little-endian strings (48 bits are
 # a heap object on a 32-bit port) compared byte by byte. Only the rare paths allocate: the
-# floor's write to flash (once per RESERVE), a ninth link, and what identity reports.
+# floor's write to flash (a few times a boot, then once per RESERVE), a ninth link, and what
+# identity reports.
 
 from time import ticks_diff
 
@@ -18,8 +19,13 @@ FLOOR_PATH = "tensegrity.ctr"
 _KEY_LEN = const(32)
 _TAG_LEN = const(6)
 _MAX_LINKS = const(8)
-# the floor is written ahead of the counters it covers: one flash write per 2**27 counter units
-# (22 minutes of a host's 10-us clock), and one per boot
+# the floor is written ahead of the counters it covers. After each boot the first reservation
+# is small (RESERVE_FIRST: 0.66 s of a host's 10-us clock) and each next one twice the last, up
+# to RESERVE (22 minutes): a board that reboots often moves the floor ahead of the host's clock
+# by 0.66 s a boot, which the clock makes up while the board restarts (a reservation of 2**27
+# each boot locked a host out after 32 quick reboots), while one that runs long writes flash
+# once per 22 minutes of commands (13 writes in its first 45 minutes)
+RESERVE_FIRST = 1 << 16
 RESERVE = 1 << 27
 _COUNTER_MAX = (1 << 48) - 1
 
@@ -68,6 +74,7 @@ class Auth:
         self._reserved = bytearray(6)  # what the flash holds: counters up to it need no write
         self.floor = self._read_floor()
         self.reserved = self.floor
+        self.step = RESERVE_FIRST  # the next reservation, ahead of the counter that needs it
         # per link: its id, then the last counter accepted from it (6 bytes); _links in use
         self._last = bytearray(7 * _MAX_LINKS)
         self._links = 0
@@ -140,9 +147,10 @@ class Auth:
             return REPLAYED
         if _cmp(pkt, at, self._reserved, 0) > 0:
             # persist before acting: after a reset no counter up to here is taken again
-            reserved = min(_to_int(pkt, at) + RESERVE, _COUNTER_MAX)
+            reserved = min(_to_int(pkt, at) + self.step, _COUNTER_MAX)
             self._write_floor(reserved)
             self.reserved = reserved
+            self.step = min(self.step * 2, RESERVE)
         if slot < 0:
             if self._links < _MAX_LINKS:
                 slot = self._links

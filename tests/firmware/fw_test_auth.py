@@ -2,7 +2,7 @@
 import os
 from time import ticks_us
 
-from auth import RESERVE, Auth
+from auth import RESERVE, RESERVE_FIRST, Auth
 from board_helpers import poll_all, setup
 from motors import FULL
 
@@ -111,23 +111,60 @@ def test_a_reboot_does_not_reopen_the_replay_window():
     assert names(got) == ["nack", "fault"] + ["nack"] * 4
     # a host that learns the floor from identity signs above it and is taken
     floor = board2.auth.highest()
-    assert floor >= host.counter + RESERVE - 10
+    assert floor >= host.counter + RESERVE_FIRST - 10
     link2.inbox += host2.frame(0x03, 9, (0,), key=KEY, counter=floor + 1)
     poll_all(board2, link2, 1100)
     assert names(host2.read(link2)) == ["ack"]
     os.remove(path)
 
 
-def test_the_floor_is_written_once_per_reserve_not_per_command():
+def test_the_floor_is_written_a_few_times_a_boot_then_once_per_reserve():
     path = floor_file()
     board, link, host, pwms = keyed(path)
     writes = []
     write = board.auth._write_floor
     board.auth._write_floor = lambda v: (writes.append(v), write(v))
-    for i in range(100):
-        link.inbox += host.frame(0x03, (1 + i) & 0xFF, (i,), key=KEY, counter=1000 + 1000 * i)
+    step = 1 << 22  # 42 s of a host's clock between commands: 2000 of them span 23 hours
+    for i in range(2000):
+        c = 1000 + step * i
+        link.inbox += host.frame(0x03, (1 + i) & 0xFF, (i,), key=KEY, counter=c)
         poll_all(board, link, 1000 + i)
-    assert len(writes) == 1 and writes[0] == 1000 + RESERVE
+        assert host.read(link)[-1][0] == "ack"
+        assert writes and writes[-1] >= c  # written ahead (covering c), before acting
+    assert writes[0] == 1000 + RESERVE_FIRST  # the first reservation after a boot is small
+    doublings = 0
+    while RESERVE_FIRST << doublings < RESERVE:
+        doublings += 1
+    assert len(writes) <= doublings + 1 + 2000 * step // RESERVE + 1
+    assert writes[-1] - writes[-2] >= RESERVE  # long runs: once per RESERVE
+    os.remove(path)
+
+
+def test_a_thousand_reboots_leave_the_floor_within_the_hosts_reach():
+    # a loose battery: the board reboots 1000 times, one signed command each, and the host's
+    # clock does not move at all between them (the worst case: a real reboot takes seconds);
+    # the host counts on from the floor identity gives it. Every replay of a command taken
+    # before a reboot is refused, and the floor stays within the 2**32 (12 h) a host jumps
+    path = floor_file()
+    clock = 5000
+    last_frame = None
+    counter = clock
+    for i in range(1000):
+        board, link, host, pwms = setup()
+        board.auth = Auth(KEY, path)  # the board after a reset: only the flash is left
+        if last_frame is not None:
+            link.inbox += last_frame  # the previous boot's command, replayed
+            poll_all(board, link, 1000)
+            got = host.read(link)
+            assert got[0][0] == "nack" and got[0][2][2] == 9, got
+        counter = max(clock, board.auth.highest()) + 1  # the host's next counter
+        last_frame = host.frame(0x03, 7, (i,), key=KEY, counter=counter)
+        link.inbox += last_frame
+        poll_all(board, link, 3000)
+        got = host.read(link)
+        assert got[-1][0] == "ack", got
+    assert counter - clock < 1 << 32
+    assert counter - clock <= 1000 * (RESERVE_FIRST + 1)
     os.remove(path)
 
 

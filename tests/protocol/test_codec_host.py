@@ -203,6 +203,27 @@ def test_physical_values_round_half_away_from_zero_as_c_lround():
     assert to_raw("telemetry", dict.fromkeys(_TELEMETRY, 0) | {"ax": 0.0025})["ax"] == 3
 
 
+def test_physical_values_are_multiplied_by_n_not_divided_by_the_scale():
+    # SPEC.md 5: raw = round(x * N) in doubles, N the integer of scale 1/N; x / (1/N) rounds
+    # twice and differs near halves (892 of 327,670 set_speeds values)
+    from tensegrity.link.codec import to_raw
+
+    speeds = {"m1": 0.0051423688467055265, "m2": 0.0, "m3": 0.0, "ttl_ms": 0}
+    assert 0.0051423688467055265 / (1 / 32767) >= 168.5  # the double division's answer: 169
+    assert to_raw("set_speeds", speeds)["m1"] == 168
+    config = {
+        "telemetry_hz": 50,
+        "kick_ms": 0,
+        "kick_threshold": 0.06692913385826771,
+        "accel_range": 0,
+        "gyro_range": 0,
+        "link_timeout_ms": 250,
+    }
+    assert to_raw("set_config", config)["kick_threshold"] == 8
+    for raw in range(-32767, 32768, 7):  # every raw value's own x comes back as itself
+        assert to_raw("set_speeds", speeds | {"m1": raw / 32767})["m1"] == raw
+
+
 _TELEMETRY = "board_ms ax ay az gx gy gz roll pitch yaw odo_x odo_y m1 m2 m3 battery".split() + [
     "dropped",
     "watchdog",

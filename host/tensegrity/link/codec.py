@@ -166,7 +166,7 @@ def to_raw(name: str, values: dict[str, Any]) -> dict[str, Any]:
             raise EncodeError(f"{name}.{fname} must be a number, got {v!r}")
         if not math.isfinite(v):
             raise EncodeError(f"{name}.{fname} must be finite, got {v!r}")
-        r = int(v) if scale == 1 and isinstance(v, int) else round_half_away(v / scale)
+        r = int(v) if scale == 1 and isinstance(v, int) else round_half_away(v * _per_unit(scale))
         if not low <= r <= high:
             raise EncodeError(
                 f"{name}.{fname} must be in [{_phys(low, scale)}, "
@@ -176,6 +176,13 @@ def to_raw(name: str, values: dict[str, Any]) -> dict[str, Any]:
     if spec.tail is not None:
         raw[spec.tail[0]] = values.get(spec.tail[0], "")
     return raw
+
+
+def _per_unit(scale: float) -> int:
+    """N of a scale 1/N (or the scale itself where it is a whole number): SPEC.md 5 rounds
+    x * N, one rounded double product, not x / scale (x / (1/N) rounds twice and differs near
+    halves: 0.0051423688467055265 at 1/32767 is 168.5 - 2e-14 by x * N, 169 by x / scale)."""
+    return int(round(1 / scale)) if scale < 1 else int(scale)
 
 
 def round_half_away(x: float) -> int:
