@@ -74,7 +74,9 @@ class Board:
         reboot=None,
         auth=None,
     ):
-        self.link = link  # .readinto(buf) -> n or None; .write(buf, n); .new_session()
+        # .readinto(buf) -> n or None; .write(buf, n), .reply(buf, n); .new_session(),
+        # .authenticated()
+        self.link = link
         self.motors = motors
         self.imu = imu
         self.odometry = odometry
@@ -115,6 +117,10 @@ class Board:
         self._imu_down = False
         self.gave_up = None  # the task run() gave up on, if it did
         self.auth = auth  # auth.Auth with the board's key, or None: unsigned commands (1.0)
+        # on a board with a key, a link's new connection takes no session until a command
+        # from it is authenticated (link.authenticated(): TCP; the other links have one host)
+        if auth is not None:
+            link.guarded = True
         # the answer given to the command last acted on (0: ack, else the nack's error), so
         # that a retry of it gets the same answer (SPEC.md 4)
         self.answer_id = 0
@@ -126,10 +132,13 @@ class Board:
         link.write(b"\x00", 1)  # closes whatever boot text the host's decoder holds
 
     # sending
-    def _send(self, msg_id, tail=None):
+    def _send(self, msg_id, tail=None, reply=False):
         n = self.codec.encode(msg_id, self.seq, self.vals, tail, clamp=msg_id == _TELEMETRY)
         self.seq = (self.seq + 1) & 0xFF
-        self.link.write(self.codec.tx, n)
+        if reply:  # an answer: back where its command came from (TCP: a newcomer's to it)
+            self.link.reply(self.codec.tx, n)
+        else:
+            self.link.write(self.codec.tx, n)
 
     def _answer(self, ok, seq, msg_id, error=0, record=False):
         if record:  # the answer to the command last acted on: a retry of it gets it again
@@ -140,10 +149,10 @@ class Board:
         self.vals[0] = seq
         self.vals[1] = msg_id
         if ok:
-            self._send(_ACK)
+            self._send(_ACK, None, True)
         else:
             self.vals[2] = error
-            self._send(_NACK)
+            self._send(_NACK, None, True)
 
     def fault(self, code, detail=0):
         self.vals[0] = code
@@ -176,9 +185,14 @@ class Board:
         if msg_id >= 0x80:  # board-to-host messages are not commands
             self._answer(False, c.seq, msg_id, schema.ERR_UNKNOWN_MSG)
             return
-        if self.auth is not None and self.auth.check(c.pkt, c.sig_off):
-            self.auth.refuse(self, c)  # nack 9, counted, reported; nothing done
-            return
+        if self.auth is not None:
+            if self.auth.check(c.pkt, c.sig_off):
+                self.auth.refuse(self, c)  # nack 9, counted, reported; nothing done
+                return
+            if self.link.authenticated():
+                # a TCP host's first authenticated command: the link and a session are its
+                self.new_session()
+                self.filter.last = -1
         # get_info opens a host's session: acted on whatever its seq (it actuates nothing), and
         # the commands after it must be newer than it (a host that reconnects starts at seq 0)
         verdict = ACT if msg_id == _GET_INFO else self.filter.check(c.seq)
@@ -201,7 +215,7 @@ class Board:
                 self.vals[0] = code
                 self.vals[1] = at_ms
                 self.vals[2] = detail
-                self._send(_FAULT)
+                self._send(_FAULT, None, True)
             self.pending = []
 
     def _calibrating(self):
@@ -259,7 +273,7 @@ class Board:
         v[1], v[2], v[3] = FW_VERSION
         v[4] = self.motors.n
         self.codec.big = self.board_id
-        self._send(_INFO, self.name)
+        self._send(_INFO, self.name, True)
         v[0] = schema.PROTOCOL_MINOR
         h = SCHEMA_HASH
         v[1] = h - 0x100000000 if h >= 0x80000000 else h  # the int32 array holds it signed
@@ -267,7 +281,7 @@ class Board:
         v[2] = 0 if auth is None else 1
         v[3] = 0 if auth is None else auth.refused
         self.codec.big = 0 if auth is None else auth.highest()
-        self._send(_IDENTITY)
+        self._send(_IDENTITY, None, True)
 
     def telemetry_period_ms(self):
         """The telemetry period: 1/telemetry_hz, or longer where the link cannot carry it."""

@@ -1,6 +1,8 @@
 # The byte links the framed protocol travels over: UART (serial radios), USB CDC (stdio), TCP.
-# Each has readinto(buf) -> bytes read or None (never blocks), write(buf, n), and
-# new_session() -> True once after another host has connected (TCP). Nothing allocates per
+# Each has readinto(buf) -> bytes read or None (never blocks), write(buf, n) (reply(buf, n) for
+# an answer, to the connection its command came from), new_session() -> True once after another
+# host has connected (TCP), and authenticated() -> True when a command just authenticated
+# starts a connection's session (TCP on a board with a key). Nothing allocates per
 # frame: writes pass (buf, n) to the stream, polls use ipoll. No write blocks: a frame the link
 # cannot take now is dropped whole (counted in `dropped`; the board never retries, and the host
 # sees the gap in the board's seq), so that a host that stops reading stalls no task.
@@ -25,6 +27,11 @@ class UartLink:
         self.uart.write(buf, n)
 
     def new_session(self):
+        return False
+
+    reply = write  # one host: answers go where everything goes
+
+    def authenticated(self):
         return False
 
 
@@ -95,12 +102,25 @@ class StdioLink:
     def new_session(self):
         return False
 
+    reply = write  # one host: answers go where everything goes
+
+    def authenticated(self):
+        return False
+
 
 class TcpLink:
     """A TCP server for one host at a time (Wi-Fi boards, and the virtual board).
 
-    A new connection replaces the old one and starts a new session (the old host's gait stops).
+    Without a key, a new connection replaces the old one and starts a new session (the old
+    host's gait stops), as anyone may stop such a board. On a board with a key (`guarded`,
+    set by the board) a connection takes nothing until a command from it passes
+    authentication (SPEC.md 4): until then the host that holds the link keeps it and its gait,
+    the newcomer is heard and answered on its own connection (a nack 9 for what it cannot
+    sign), and a newer newcomer replaces it. Its first authenticated command closes the old
+    connection and opens its session: a host whose connection broke gets back in so.
     """
+
+    guarded = False
 
     def __init__(self, port, host="0.0.0.0"):
         import select
@@ -109,11 +129,15 @@ class TcpLink:
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.server.bind(socket.getaddrinfo(host, port)[0][-1])
-        self.server.listen(1)
+        self.server.listen(2)
         self.server.setblocking(False)
         self._poll = select.poll()
         self._poll.register(self.server, select.POLLIN)
-        self.conn = None
+        self.conn = None  # the host that holds the link: telemetry and faults go to it
+        self.cand = None  # guarded: a newcomer not yet authenticated
+        self._src = None  # the connection the bytes being handled came from: answers go back
+        self._trusted = False  # conn has sent an authenticated command (guarded)
+        self._turn = 0
         self._new = False
         # a non-blocking socket may take part of a frame (lwIP's send buffer): the rest waits
         # here and goes first next time, so that the stream stays whole
@@ -129,30 +153,85 @@ class TcpLink:
             except OSError:
                 return
             conn.setblocking(False)
+            if self.guarded and self.conn is not None:
+                if self.cand is not None:
+                    self.cand.close()
+                self.cand = conn
+                continue
             if self.conn is not None:
                 self.conn.close()
             self.conn = conn
+            self._trusted = False
             self._rest_n = 0  # the rest of a frame to the old host is not the new one's
-            self._new = True
+            self._new = not self.guarded
 
     def new_session(self):
-        """True once after a new host connected (accepted here, before its bytes are read)."""
+        """True once after a new host connected (accepted here, before its bytes are read);
+        guarded, never: authenticated() says when a connection's session starts."""
         self._accept()
         new, self._new = self._new, False
         return new
 
-    def readinto(self, buf):
-        if self.conn is None:
+    def authenticated(self):
+        """A command from the connection being read passed authentication: True if that
+        starts its session (a newcomer now holds the link, or its holder's first such
+        command)."""
+        src = self._src
+        if src is not None and src is self.cand:
+            if self.conn is not None:
+                self.conn.close()
+            self.conn = src
+            self.cand = None
+            self._rest_n = 0
+            self._trusted = True
+            return True
+        if src is not None and src is self.conn and not self._trusted:
+            self._trusted = True
+            return True
+        return False
+
+    def _close(self, sock):
+        sock.close()
+        if sock is self.conn:
+            self.conn = None
+        if sock is self.cand:
+            self.cand = None
+        if sock is self._src:
+            self._src = None
+
+    def _read(self, sock, buf):
+        if sock is None:
             return None
         try:
-            n = self.conn.readinto(buf)
+            n = sock.readinto(buf)
         except OSError:
             return None
-        if n == 0:  # the host closed the connection
-            self.conn.close()
-            self.conn = None
+        if n == 0:  # that host closed the connection
+            self._close(sock)
             return None
+        if n:
+            self._src = sock
         return n
+
+    def readinto(self, buf):
+        self._turn ^= 1  # the holder and a newcomer take turns: neither starves the other
+        if self._turn:
+            return self._read(self.conn, buf) or self._read(self.cand, buf)
+        return self._read(self.cand, buf) or self._read(self.conn, buf)
+
+    def reply(self, buf, n):
+        """An answer: to the connection whose command it answers."""
+        src = self._src
+        if src is None or src is not self.cand:
+            self.write(buf, n)
+            return
+        try:
+            k = src.write(buf, n)
+        except OSError:
+            self._close(src)
+            return
+        if k != n:
+            self.dropped += 1  # a newcomer's answer is small; if its socket is full, it goes
 
     def write(self, buf, n):
         if self.conn is None:
@@ -168,8 +247,7 @@ class TcpLink:
                     return
             k = self.conn.write(buf, n)  # None: the socket took nothing (EAGAIN)
         except OSError:
-            self.conn.close()
-            self.conn = None
+            self._close(self.conn)
             return
         if k is None:
             self.dropped += 1

@@ -29,6 +29,12 @@ class FakeLink:
         new, self.session = self.session, False
         return new
 
+    def reply(self, buf, n):
+        self.write(buf, n)
+
+    def authenticated(self):
+        return False
+
 
 def sign(key, data):
     """The 6-byte tag of SPEC.md 7: HMAC-SHA256(key, data), first 48 bits."""

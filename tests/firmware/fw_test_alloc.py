@@ -29,6 +29,16 @@ def test_imu_odometry_and_telemetry_allocate_nothing():
         def new_session(self):
             return False
 
+
+        def reply(self, buf, n):
+
+            pass
+
+
+        def authenticated(self):
+
+            return False
+
     board.link = Null()
     for k in range(50):
         board.imu_step(5000)
@@ -100,10 +110,20 @@ class Replay:
         return False
 
 
+    def reply(self, buf, n):
+
+        pass
+
+
+    def authenticated(self):
+
+        return False
+
+
 def test_signed_commands_allocate_nothing():
     # SPEC.md 7 on a board with a key: checking and acting on signed heartbeats and set_speeds,
     # and refusing wrongly signed ones, allocate nothing (hashlib made ~500 B per command)
-    from auth import Auth
+    from auth import RESERVE, Auth
     from motors import DRV8833, FULL, Motors
 
     class NullPWM:  # the fakes' PWM records every duty (a list that grows): not here
@@ -117,6 +137,9 @@ def test_signed_commands_allocate_nothing():
     board, link, host, pwms = setup()
     board.motors = Motors([DRV8833(NullPWM(), NullPWM()) for _ in range(3)], kick_ms=0)
     board.auth = Auth(key, "/tmp/fw_test_alloc_%d.ctr" % __import__("time").ticks_us())
+    # the floor's rare writes to flash allocate (a file, its text): here one, before the count,
+    # as for a board that has run a while (its reservation grown to RESERVE)
+    board.auth.step = RESERVE
     gc.collect()
     frames = bytearray(48 * 40)  # room for them all: no growth, no fragments
     n = 0

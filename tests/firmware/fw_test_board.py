@@ -31,6 +31,16 @@ def test_telemetry_allocates_nothing_per_frame():
         def new_session(self):
             return False
 
+
+        def reply(self, buf, n):
+
+            pass
+
+
+        def authenticated(self):
+
+            return False
+
     board.link = Null()
     for k in range(20):
         board.telemetry(1000 + k)

@@ -13,8 +13,10 @@ ROOT = HERE.parents[1]
 MODULES = sorted(p.stem for p in HERE.glob("fw_test_*.py"))
 #: a small heap for the firmware's modules compiled from source with one test module beside
 #: them: a canary for the firmware's growth (benchmarks/firmware_heap.py measures the boot).
-#: 104k until the allocation-free HMAC (hmac256.py: viper code to compile) took 2 KB more
-SMALL_HEAP = "106k"
+#: 104k until the allocation-free HMAC (hmac256.py: viper code to compile) took 2 KB more;
+#: 106k until the TCP link kept a newcomer apart from the host that holds the link (SPEC.md 4:
+#: 0.8 KB more of links.py, and its compile's peak)
+SMALL_HEAP = "110k"
 
 
 def run(module: str, heap: str | None = None) -> subprocess.CompletedProcess:

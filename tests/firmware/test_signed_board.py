@@ -2,6 +2,7 @@
 it by the board's id, and the real firmware on the strict virtual board refuses the rest."""
 
 import os
+import signal
 import stat
 import time
 
@@ -21,10 +22,16 @@ BOARD_ID = int.from_bytes(b"\x00\x00\x00\x00\x00\x00\x00\x2a", "little")
 @pytest.fixture
 def signed_board(vboard):  # noqa: F811
     root, start = vboard
-    device, _ = start()
+    device, proc = start()
     p = cli("flash", "--port", device, "--board", "virtual")
     assert p.returncode == 0, p.stderr
-    return root, device, p
+    board = _Signed((root, device, p))
+    board.power = (proc, start)  # for a test that cuts the power
+    return board
+
+
+class _Signed(tuple):
+    """(root, device, flash's output), and `power`: the board's process and how to start it."""
 
 
 def answers(device, frames, seconds=0.5):
@@ -109,11 +116,14 @@ def test_a_reboot_reopens_no_replay_window_and_a_lagging_host_catches_up(signed_
     ]
     assert [m.name for m in answers(device, recorded) if m.name in ("ack", "nack")] == ["ack"] * 2
     assert int((root / "tensegrity.ctr").read_text()) >= signer.last  # written before acting
-    # the floor ahead of every host's clock (as after reboots), then a reset (flash resets it)
+    # the power cut, the floor put ahead of every host's clock (as after many reboots), and
+    # the power back (the board must not be running meanwhile: it would write its own floor)
+    proc, start = signed_board.power
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
     ahead = Signer.clock() + (1 << 30)
     (root / "tensegrity.ctr").write_text(f"{ahead}\n")
-    p = cli("flash", "--port", device, "--board", "virtual")
-    assert p.returncode == 0, p.stderr
+    device, _ = start()
     replayed = answers(device, recorded)
     assert [m.raw[2] for m in replayed if m.name == "nack"] == [9, 9]
     robot = StrutRobot(device)  # its clock's counters are refused, it learns the floor

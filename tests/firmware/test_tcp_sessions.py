@@ -1,0 +1,148 @@
+"""TCP sessions on a board with a key (SPEC.md 4 and 7): a connection that cannot sign neither
+stops the gait nor takes the link; the legitimate host, reconnecting, gets back in. The real
+firmware on the strict virtual board, over real sockets."""
+
+import socket
+import time
+
+from tensegrity.link import keys
+from tensegrity.link.codec import Signer, StreamDecoder, encode
+
+from tests.firmware.virtual import virtual_board, wait
+
+
+class Peer:
+    """One TCP connection to the board, with its decoder."""
+
+    def __init__(self, port: int, signer: Signer | None = None) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port), timeout=2)
+        self.sock.settimeout(0.05)
+        self.decoder = StreamDecoder()
+        self.signer = signer
+        self.seq = 0
+        self.msgs: list = []
+        self.closed = False
+
+    def send(self, name: str, signed: bool = True, **values) -> int:
+        self.seq = (self.seq + 1) & 0xFF
+        signer = self.signer if signed else None
+        self.sock.sendall(encode(name, self.seq, signer=signer, **values))
+        return self.seq
+
+    def pump(self, seconds: float = 0.1) -> list:
+        end = time.monotonic() + seconds
+        got = []
+        while time.monotonic() < end:
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                self.closed = True
+                break
+            if not data:
+                self.closed = True
+                break
+            got += self.decoder.feed(data)
+        self.msgs += got
+        return got
+
+    def answer(self, seq: int, seconds: float = 1.0):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for m in self.pump(0.05):
+                if m.name in ("ack", "nack") and m.raw[0] == seq:
+                    return m
+            if self.closed:
+                return None
+        return None
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _keyed_board(tmp_path):
+    key = keys.new_key()
+    root = tmp_path / "board"
+    root.mkdir()
+    (root / "tensegrity.key").write_bytes(key)
+    return key, virtual_board(tmp_path, tcp=True)
+
+
+def _session(peer: Peer) -> None:
+    seq = peer.send("get_info")
+    a = peer.answer(seq)
+    assert a is not None and a.name == "ack", a
+
+
+def test_an_unauthenticated_connection_neither_stops_the_gait_nor_takes_the_link(tmp_path):
+    key, board_cm = _keyed_board(tmp_path)
+    with board_cm as board:
+        host = Peer(board.tcp_port, Signer(key))
+        _session(host)
+        seq = host.send("set_speeds", m1=0.2, m2=0.2, m3=0.2, ttl_ms=5000)
+        assert host.answer(seq).name == "ack"
+        wait(lambda: all(board.energised()), 2.0, "the gait running")
+        intruder = Peer(board.tcp_port)
+        for name in ("get_info", "stop", "set_speeds"):
+            values = {"m1": 1, "m2": 1, "m3": 1, "ttl_ms": 0} if name == "set_speeds" else {}
+            seq = intruder.send(name, signed=False, **values)
+            a = intruder.answer(seq)
+            # answered on its own connection: refused, as SPEC.md 7 says
+            assert a is not None and a.name == "nack" and a.raw[2] == 9, (name, a)
+            hb = host.send("heartbeat", host_ms=1)
+            assert host.answer(hb).name == "ack"  # the host keeps its link
+            assert all(board.energised()), f"an unsigned {name} on a new connection moved a motor"
+        assert any(m.name == "info" for m in intruder.msgs)  # public facts, as on serial
+        assert not host.closed
+        # a forged signature (another key) is no better
+        forger = Peer(board.tcp_port, Signer(keys.new_key()))
+        seq = forger.send("get_info")
+        assert forger.answer(seq).raw[2] == 9
+        hb = host.send("heartbeat", host_ms=2)
+        assert host.answer(hb).name == "ack" and all(board.energised())
+        seq = host.send("stop")
+        assert host.answer(seq).name == "ack"
+        for p in (host, intruder, forger):
+            p.close()
+
+
+def test_the_legitimate_host_gets_back_in_after_its_connection_broke(tmp_path):
+    key, board_cm = _keyed_board(tmp_path)
+    with board_cm as board:
+        first = Peer(board.tcp_port, Signer(key))
+        _session(first)
+        seq = first.send("set_speeds", m1=0.2, m2=0.0, m3=0.0, ttl_ms=5000)
+        assert first.answer(seq).name == "ack"
+        # its link breaks without a goodbye (the socket stays open on the board's side): the
+        # host connects again, and its first signed command takes the link and a session
+        again = Peer(board.tcp_port, first.signer)
+        again.seq = 200  # a host that reconnects may start its seq anywhere
+        seq = again.send("get_info")
+        a = again.answer(seq)
+        assert a is not None and a.name == "ack", a
+        wait(lambda: not any(board.energised()), 1.0, "the session stopping the old gait")
+        first.pump(0.3)
+        assert first.closed, "the old connection was not closed"
+        seq = again.send("set_speeds", m1=0.2, m2=0.0, m3=0.0, ttl_ms=5000)
+        assert again.answer(seq).name == "ack"
+        telemetry = [m for m in again.pump(0.3) if m.name == "telemetry"]
+        assert telemetry, "telemetry goes to the host that holds the link"
+        seq = again.send("stop")
+        assert again.answer(seq).name == "ack"
+        again.close()
+
+
+def test_without_a_key_a_new_connection_still_takes_over(tmp_path):
+    # SPEC.md 4 for a board without a key: anyone may stop it, and a new host takes the link
+    with virtual_board(tmp_path, tcp=True) as board:
+        first = Peer(board.tcp_port)
+        _session(first)
+        seq = first.send("set_speeds", m1=0.2, m2=0.0, m3=0.0, ttl_ms=5000)
+        assert first.answer(seq).name == "ack"
+        second = Peer(board.tcp_port)
+        _session(second)
+        wait(lambda: not any(board.energised()), 1.0, "the new session stopping the gait")
+        first.pump(0.3)
+        assert first.closed
+        second.close()
