@@ -403,7 +403,9 @@ class Board:
         v[13] = _to_127(m[1])
         v[14] = _to_127(m[2])
         v[15] = self._battery_raw
-        v[16] = (self.codec.counters[1] + self.codec.counters[3]) & 0xFF
+        # frames dropped unanswered (SPEC.md 5): framing, short, crc and oversize
+        c = self.codec.counters
+        v[16] = (c[1] + c[2] + c[3] + c[9]) & 0xFF
         v[17] = self.link_losses & 0xFF
         self._send(_TELEMETRY)
 

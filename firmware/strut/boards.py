@@ -77,7 +77,7 @@ DEFAULTS = {
 RANGES = {"baud": (1200, 1000000), "tcp_port": (1, 65535), "link_timeout_ms": (50, 250),
           "telemetry_hz": (0, 500), "pwm_hz": (100, 100000), "kick_ms": (0, 1000),
           "kick_threshold": (0, 127), "default_ttl_ms": (100, 60000),
-          "imu_rate_hz": (10, 500)}
+          "imu_rate_hz": (50, 500)}
 NAME_MAX = 32
 
 

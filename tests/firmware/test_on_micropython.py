@@ -14,9 +14,10 @@ MODULES = sorted(p.stem for p in HERE.glob("fw_test_*.py"))
 #: a small heap for the firmware's modules compiled from source with one test module beside
 #: them: a canary for the firmware's growth (benchmarks/firmware_heap.py measures the boot).
 #: 104k until the allocation-free HMAC (hmac256.py: viper code to compile) took 2 KB more;
-#: 106k until the TCP link kept a newcomer apart from the host that holds the link (SPEC.md 4:
-#: 0.8 KB more of links.py, and its compile's peak)
-SMALL_HEAP = "110k"
+#: 106k until the TCP link kept a newcomer apart from the host that holds the link and answers
+#: went back where their command came from (SPEC.md 4: 0.8 KB more of links.py, more of app.py,
+#: and their compile's peak: fw_test_alloc, the most fragmented, passes from 112k)
+SMALL_HEAP = "114k"
 
 
 def run(module: str, heap: str | None = None) -> subprocess.CompletedProcess:

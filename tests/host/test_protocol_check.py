@@ -28,13 +28,18 @@ def check(port, *args, timeout=300):
 
 
 def test_the_firmware_passes_every_rule(tmp_path):
+    from tensegrity.link.conformance import RULES
+
     with virtual_board(tmp_path, tcp=False) as board:
         p = check(board.device, "--examples", "15")
     assert p.returncode == 0, p.stdout + p.stderr
     lines = p.stdout.splitlines()
-    assert sum(line.startswith("PASS") for line in lines) == 9, p.stdout
-    assert any(line.startswith("SKIP  signing") for line in lines)
-    assert lines[-1] == "all rules passed; motors stopped"
+    not_run = [r for r in RULES if "key" in r.needs or "reboot" in r.needs or "tcp" in r.needs]
+    assert sum(line.startswith("PASS") for line in lines) == len(RULES) - len(not_run), p.stdout
+    assert not any(line.startswith("FAIL") for line in lines), p.stdout
+    assert "NOT RUN  signing.tags" in p.stdout and "NOT RUN  reboot.first_seq" in p.stdout
+    assert "needs a way to reboot the board (--reboot COMMAND)" in p.stdout
+    assert lines[-1] == f"all rules run passed, {len(not_run)} not run; motors stopped"
 
 
 def test_the_signed_firmware_passes_the_signing_rule_with_its_key_found_by_id(tmp_path):
@@ -46,12 +51,13 @@ def test_the_signed_firmware_passes_the_signing_rule_with_its_key_found_by_id(tm
     with virtual_board(tmp_path, tcp=False) as board:
         p = check(board.device, "--examples", "15")
         assert p.returncode == 0, p.stdout + p.stderr
-        assert "PASS  signing" in p.stdout
+        for name in ("signing.unsigned", "signing.tags", "signing.counters", "signing.links"):
+            assert f"PASS  {name}" in p.stdout, p.stdout
         wrong = tmp_path / "wrong.key"
         keys.write_key(wrong, bytes(32))
         p = check(board.device, "--key", str(wrong), "--examples", "5")
     assert p.returncode == 1
-    assert p.stdout.startswith("FAIL  session") and "the key is not the board's" in p.stdout
+    assert p.stdout.startswith("FAIL  session.open") and "the key is not the board's" in p.stdout
 
 
 class LaxBoard:
@@ -100,10 +106,127 @@ def test_a_lax_board_fails_with_the_smallest_frame_named():
         board.running = False
     assert p.returncode == 1, p.stdout
     out = p.stdout
-    assert "PASS  session" in out and "FAIL  refusals: version 4" in out, out
+    assert "PASS  session.open" in out and "FAIL  refusals.version" in out, out
     assert "smallest failing frame:" in out
     # the shrunk frame: a version-1 header and few bytes, not a random long one
-    line = next(x for x in out.splitlines() if "smallest failing frame" in x)
+    lines = out.splitlines()
+    at = next(i for i, x in enumerate(lines) if x.startswith("FAIL  refusals.random"))
+    line = lines[at + 1]
+    assert "smallest failing frame" in line, out
     assert len(line.split(":", 1)[1].split()) <= 16, line
-    assert "FAIL  link loss" in out
-    assert out.rstrip().endswith("rule(s) failed; motors stopped")
+    assert "FAIL  link_loss:" in out and "FAIL  seq.window" in out
+    assert "rule(s) failed" in out.splitlines()[-1] and out.rstrip().endswith("motors stopped")
+
+
+def test_the_signed_tcp_firmware_passes_every_rule_rebooted_through_the_command(tmp_path):
+    # the board served by `python -m tensegrity.vboard`, rebooted by the user's command (its
+    # SIGHUP: power off and on), signing, on TCP: every rule runs, none is left out
+    import socket as socketlib
+
+    root = tmp_path / "board"
+    key = keys.new_key()
+    keyfile = tmp_path / "board.key"
+    keys.write_key(keyfile, key)
+    with socketlib.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tensegrity.vboard",
+            str(root),
+            "--listen",
+            f"tcp://127.0.0.1:{port}",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        proc.stdout.readline()
+        (root / "tensegrity.key").write_bytes(key)
+        os.kill(proc.pid, 1)  # SIGHUP: the board starts again, with its key
+        _wait_signing(port)
+        url = f"socket://127.0.0.1:{port}"
+        p = check(url, "--key", str(keyfile), "--reboot", f"kill -HUP {proc.pid}; sleep 1")
+    finally:
+        proc.terminate()
+        proc.wait()
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "NOT RUN" not in p.stdout and "FAIL" not in p.stdout, p.stdout
+    for name in ("signing.tcp", "reboot.floor", "reboot.first_seq", "signing.fault8"):
+        assert f"PASS  {name}" in p.stdout, p.stdout
+    assert p.stdout.splitlines()[-1] == "all rules run passed; motors stopped"
+
+
+def test_an_unexpected_error_fails_its_rule_with_the_frames_and_the_next_rule_runs(tmp_path):
+    from tensegrity.link import conformance
+    from tensegrity.link.conformance.registry import Rule
+
+    def breaks(board, settings):
+        board.heartbeat_after(b"")
+        raise KeyError("a parse the rule did not expect")
+
+    rules = [conformance.RULES[0], Rule("broken", "4", "raises", breaks)]
+    rules.append(next(r for r in conformance.RULES if r.key == "refusals.version"))
+    saved = list(conformance.RULES)
+    conformance.RULES[:] = rules
+    try:
+        with virtual_board(tmp_path, tcp=False) as board:
+            results = list(conformance.check(board.device, examples=3))
+    finally:
+        conformance.RULES[:] = saved
+    assert [r.passed for r in results] == [True, False, True]
+    broken = results[1]
+    assert broken.detail == "unexpected KeyError: 'a parse the rule did not expect'"
+    text = broken.line()
+    assert "the last frames exchanged:" in text and "got  ack" in text and "sent 02 01" in text
+
+
+def test_the_rule_table_in_the_docs_is_the_kits():
+    p = subprocess.run(
+        [sys.executable, "tools/make_rule_table.py", "--check"], capture_output=True, text=True
+    )
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def _mutant(name):
+    sys.path.insert(0, "benchmarks")
+    from protocol_mutants import MUTANTS
+
+    return next(m for m in MUTANTS if m.name == name)
+
+
+def test_the_kit_fails_a_board_that_never_checks_the_tag_and_one_that_yields_its_tcp_link():
+    # two of the mutant firmwares of benchmarks/protocol_mutants.py (the benchmark runs all)
+    sys.path.insert(0, "benchmarks")
+    from protocol_mutation import run_board
+
+    failed, seconds, _ = run_board(_mutant("the tag never checked"), "key", 25, None, False)
+    assert failed and failed[0][0] == "signing.tags", failed
+    assert "signed with another key got ack" in failed[0][1]
+    failed, seconds, _ = run_board(_mutant("a TCP newcomer takes the link"), "tcp", 25, None, False)
+    assert failed and failed[0][0] == "signing.tcp", failed
+
+
+def _wait_signing(port: int) -> None:
+    """Until the board on the port answers get_info with an identity that says it signs."""
+    import socket as socketlib
+    import time
+
+    from tensegrity.link.codec import StreamDecoder, encode
+
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            with socketlib.create_connection(("127.0.0.1", port), timeout=0.5) as c:
+                c.sendall(encode("get_info", 1))
+                dec = StreamDecoder()
+                end = time.monotonic() + 1.0
+                while time.monotonic() < end:
+                    for m in dec.feed(c.recv(4096)):
+                        if m.name == "identity" and m.fields()["signing"] == 1:
+                            return
+        except OSError:
+            time.sleep(0.1)
+    raise AssertionError("the board did not come back signing")

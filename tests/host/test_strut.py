@@ -56,11 +56,14 @@ def test_bad_speeds_are_refused_before_anything_is_sent(robot):
     assert robot.sender.seq == sent
 
 
-def _fake_board(answer_protocol=None, answer_nack=False):
-    """A TCP peer that answers get_info with a chosen protocol version, or nacks, or is silent."""
+def _fake_board(answer_protocol=None, answer_nack=False, then=b""):
+    """A TCP peer that answers get_info with a chosen protocol version, or nacks, or is silent;
+    `then`: what it sends after its answer."""
     server = socket.socket()
     server.bind(("127.0.0.1", free_port()))
     server.listen(1)
+
+    sent = []  # `then` goes once, after the first get_info's answer
 
     def serve():
         conn, _ = server.accept()
@@ -89,6 +92,8 @@ def _fake_board(answer_protocol=None, answer_nack=False):
                             )
                         )
                         conn.sendall(encode("ack", 1, acked_seq=m.seq, acked_id=m.msg_id))
+                        conn.sendall(then if m.name == "get_info" and not sent else b"")
+                        sent.append(m.name == "get_info")
         except OSError:
             return
         finally:
@@ -124,3 +129,34 @@ def test_unknown_port_is_a_clear_error():
 
     with pytest.raises(LinkError, match="cannot open /dev/nonexistent"):
         StrutRobot("/dev/nonexistent")
+
+
+def test_the_boards_seq_gaps_are_lost_frames_and_a_command_from_it_is_ignored():
+    # SPEC.md 3 and 4: every valid frame is handled whatever its seq; gaps of 1..127 are lost
+    # frames, a duplicate or an older seq none; a host-to-board id from the board is unknown
+    def log(seq, text):
+        return encode("log", seq, level=1, text=text)
+
+    then = log(2, "a") + log(5, "b") + log(5, "dup") + log(3, "old") + log(6, "c")
+    then += encode("set_speeds", 7, m1=1, m2=1, m3=1, ttl_ms=0)
+    server = _fake_board(answer_protocol=1, then=then)
+    robot = StrutRobot(f"socket://127.0.0.1:{server.getsockname()[1]}")
+    try:
+        robot.hold(0.2)
+        assert [m.tail for m in robot.logs] == ["a", "b", "dup", "old", "c"]
+        assert robot.lost_frames == 2  # seqs 3 and 4, between 2 and 5
+        assert "set_speeds" not in robot.message_counts
+        assert robot.decoder.counters["unknown"] == 1
+    finally:
+        robot.port.close()
+        server.close()
+
+
+def test_the_ack_timeout_includes_the_frames_time_on_a_slow_serial_wire(tmp_path):
+    with virtual_board(tmp_path, tcp=False) as board:
+        robot = StrutRobot(board.device, baudrate=9600)
+        try:
+            # a signed set_speeds and its ack, 47 bytes of 10 bits at 9600 baud: 49 ms more
+            assert robot.sender.ack_timeout_s == pytest.approx(0.1 + 47 * 10 / 9600)
+        finally:
+            robot.port.close()

@@ -37,6 +37,19 @@ def add_parser(sub) -> None:
         default=25,
         help="generated cases per property rule (default 25)",
     )
+    pcheck.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="vary the generated cases with this seed (default: the same cases every run)",
+    )
+    pcheck.add_argument(
+        "--reboot",
+        metavar="COMMAND",
+        default=None,
+        help="a shell command that reboots the board (a relay on its power, `mpremote reset`): "
+        "the rules that need a reboot run only with it",
+    )
     pcheck.add_argument("--baud", type=int_at_least(1200, "--baud"), default=115200)
     proto.set_defaults(run=run)
 
@@ -56,12 +69,30 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from ..link.conformance import check
 
     key = None if args.key is None else keys.read_key(args.key)
-    failed = 0
+    reboot = None if args.reboot is None else _shell_reboot(args.reboot)
+    failed = not_run = 0
     try:
-        for result in check(args.port, key, args.examples, args.baud):
+        for result in check(args.port, key, args.examples, args.baud, reboot, args.seed):
             print(result.line(), flush=True)
             failed += not result.passed
+            not_run += result.not_run
     except serial.SerialException as e:
         raise TensegrityError(f"cannot talk to {args.port}: {e}") from e
-    print(f"{'all rules passed' if not failed else f'{failed} rule(s) failed'}; motors stopped")
+    summary = "all rules run passed" if not failed else f"{failed} rule(s) failed"
+    if not_run:
+        summary += f", {not_run} not run"
+    print(f"{summary}; motors stopped")
     return 1 if failed else 0
+
+
+def _shell_reboot(command: str):
+    import subprocess
+
+    def reboot() -> None:
+        p = subprocess.run(command, shell=True, capture_output=True, text=True, timeout=60)
+        if p.returncode != 0:
+            raise TensegrityError(
+                f"the reboot command {command!r} failed ({p.returncode}): {p.stderr.strip()}"
+            )
+
+    return reboot

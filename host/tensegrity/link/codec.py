@@ -110,9 +110,9 @@ class Message:
         return d
 
     def fields(self) -> dict[str, Any]:
-        """Physical values (raw * scale; integers where the scale is 1)."""
+        """Physical values (raw / N for a scale 1/N, SPEC.md 5; integers where it is 1)."""
         d: dict[str, Any] = {
-            n: (r if s == 1 else r * s)
+            n: (r if s == 1 else r / _per_unit(s))
             for n, r, s in zip(self.spec.names, self.raw, self.spec.scales, strict=True)
         }
         if self.spec.tail is not None:

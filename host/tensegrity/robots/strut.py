@@ -38,6 +38,10 @@ class AuthError(LinkError):
     """The board takes signed commands only, and this host cannot sign them as it wants."""
 
 
+#: the longest command signed (set_speeds: 34 bytes on the wire) and its answer (ack: 13)
+WIRE_BYTES = 47
+
+
 class StrutRobot:
     def __init__(
         self,
@@ -59,6 +63,10 @@ class StrutRobot:
             raise LinkError(f"cannot open {url}: {e}") from e
         self.url = url
         self.decoder = StreamDecoder()
+        if "://" not in url:
+            # SPEC.md 4: the ack timeout includes both frames' time on a serial wire (the
+            # longest command signed and its answer: 47 bytes of 10 bits)
+            ack_timeout_s += WIRE_BYTES * 10 / baudrate
         self.sender = CommandSender(
             ack_timeout_s, retries, signer=None if key is None else Signer(key)
         )
@@ -72,6 +80,9 @@ class StrutRobot:
         self.info: dict[str, object] | None = None
         #: messages received, by name (telemetry, ack, ...)
         self.message_counts: Counter[str] = Counter()
+        #: the board's frames lost on the way, from the gaps in its seq (SPEC.md 4)
+        self.lost_frames = 0
+        self._board_seq: int | None = None
         self._last_sent = 0.0
         try:
             self.port.write(b"\x00")  # close any partial frame the board holds
@@ -84,7 +95,19 @@ class StrutRobot:
     def _pump(self) -> list[Message]:
         data = self.port.read(4096)
         msgs = self.decoder.feed(data) if data else []
+        if any(m.spec.direction != "b2h" for m in msgs):
+            # a command's id from the board: counted as unknown and ignored (SPEC.md 3)
+            self.decoder.counters["unknown"] += sum(m.spec.direction != "b2h" for m in msgs)
+            msgs = [m for m in msgs if m.spec.direction == "b2h"]
         for m in msgs:
+            if self._board_seq is None or m.name == "info":
+                self._board_seq = m.seq  # a session's info: the board's numbering from here
+            else:
+                d = (m.seq - self._board_seq) & 0xFF
+                if 1 <= d <= 127:  # newer: the frames between were lost
+                    self.lost_frames += d - 1
+                    self._board_seq = m.seq
+                # d = 0 (a duplicate) or >= 128 (older): handled, and no loss
             self.message_counts[m.name] += 1
             if m.name == "telemetry":
                 self.telemetry = m
@@ -236,9 +259,11 @@ class StrutRobot:
     def stop(self) -> None:
         self.command("stop")
 
-    def calibrate_imu(self, samples: int = 200, rate_hz: float = 200.0) -> None:
+    def calibrate_imu(self, samples: int = 200, rate_hz: float = 50.0) -> None:
         """The gyro bias, averaged over `samples` readings with the robot at rest. The board
-        answers when it is done (it keeps its link and safety rules running meanwhile)."""
+        answers when it is done (it keeps its link and safety rules running meanwhile);
+        `rate_hz`, the slowest IMU a board may have (SPEC.md 4: 50 Hz), sets how long to wait
+        before a retry."""
         self.command("calibrate_imu", answer_within_s=samples / rate_hz + 0.5, samples=samples)
 
     def reset_odometry(self) -> None:

@@ -1,5 +1,5 @@
 """python -m tensegrity.vboard ROOT [--board NAME] [--listen tcp://HOST:PORT] [--battery V]:
-prints the serial device, then serves until killed."""
+prints the serial device, then serves until killed; SIGHUP power-cycles the board."""
 
 from __future__ import annotations
 
@@ -50,8 +50,10 @@ def main(
         board = VirtualBoard(args.root, args.board, battery_v=args.battery)
     except TensegrityError as e:
         sys.exit(f"vboard: error: {e}")
-    print(board.device, flush=True)
     signal.signal(signal.SIGTERM, lambda *a: sys.exit(0))
+    # SIGHUP: unplugged and plugged in again (a reboot for `protocol check --reboot`)
+    signal.signal(signal.SIGHUP, lambda *a: board.power_cycle())
+    print(board.device, flush=True)  # after the handlers: a caller may signal at once
     try:
         board.serve()
     finally:

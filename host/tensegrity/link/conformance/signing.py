@@ -1,0 +1,331 @@
+"""Rules of SPEC.md 7 (signed commands), of TCP sessions on a board with a key, and the rules
+that need a reboot (the counter floor kept across resets, the first command after boot)."""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+
+from tensegrity_protocol import schema
+
+from ..codec import Signer, StreamDecoder, encode, encode_raw
+from .board import GENTLE, Board, Violation, answer, show
+from .registry import Settings, given_frames, rule
+
+_HB = 0x03
+_AUTH = schema.ERR_AUTH
+
+
+def _refused(board: Board, frame: bytes, seq: int, msg_id: int, what: str) -> None:
+    a = board.ask(frame, seq, msg_id)
+    if a is None or a.name != "nack" or a.raw[2] != _AUTH:
+        raise Violation(f"{what} got {show(a)}, expected nack 9", frame)
+
+
+def _running(board: Board, what: str) -> None:
+    m = board.motors(0.1)
+    if m is not None and not any(m):
+        raise Violation(f"{what} stopped the motors")
+
+
+def _still(board: Board, what: str) -> None:
+    m = board.motors(0.1)
+    if m is not None and any(m):
+        board.stop()
+        raise Violation(f"motors at {m} after {what}")
+
+
+@rule("signing.unsigned", "7", "unsigned commands get nack 9 and do nothing, stop included", "key")
+def unsigned(board: Board, s: Settings) -> int:
+    if board.identity is not None and not board.identity["signing"]:
+        raise Violation("the board says it takes unsigned commands (identity signing 0)")
+    seq = board.next_seq()
+    frame = encode("set_speeds", seq, m1=GENTLE, m2=0.0, m3=0.0, ttl_ms=300)
+    _refused(board, frame, seq, 0x01, "an unsigned set_speeds")
+    _still(board, "an unsigned set_speeds")
+    board.gentle(ttl_ms=3000)
+    try:
+        for name in ("stop", "get_info", "reset_odometry"):
+            board.heartbeat_after(b"")  # signed: keeps the gait alive (refusals do not)
+            seq = board.next_seq()
+            frame = encode(name, seq)
+            got = board.answer_to(frame, seq, schema.BY_NAME[name][0])
+            a = answer(got, seq, schema.BY_NAME[name][0])
+            if a is None or a.name != "nack" or a.raw[2] != _AUTH:
+                raise Violation(f"an unsigned {name} got {show(a)}, expected nack 9", frame)
+            if name == "get_info" and [m.name for m in got][:2] != ["info", "identity"]:
+                raise Violation("a refused get_info was not answered info and identity first")
+            board.heartbeat_after(b"")
+            _running(board, f"an unsigned {name}")
+    finally:
+        board.stop()
+    return 4
+
+
+@rule("signing.tags", "7", "a tag not made with the board's key, or changed, is nack 9", "key")
+def tags(board: Board, s: Settings) -> int:
+    from hypothesis import strategies as st
+    from tensegrity_protocol import strategies as ps
+
+    n = 0
+    wrong = Signer(bytes(b ^ 0x5A for b in board.signer.key), link_id=board.signer.link_id)
+    own = board.signer
+    board.signer = wrong
+    try:
+        frame, seq = board.packet(0x01, struct.pack("<hhhH", int(GENTLE * 32767), 0, 0, 300))
+    finally:
+        board.signer = own
+    _refused(board, frame, seq, 0x01, "a set_speeds signed with another key")
+    _still(board, "a set_speeds signed with another key")
+    n += 1
+    for i in range(6):  # each byte of the tag
+        good, seq = board.packet(_HB, struct.pack("<I", i))
+        from cobs import cobs
+
+        p = bytearray(cobs.decode(good[:-1]))
+        p[-5 - i] ^= 0x01  # the tag ends 4 bytes before the packet's end
+        from .board import wire, with_crc
+
+        _refused(board, wire(with_crc(bytes(p[:-4]))), seq, _HB, f"tag byte {5 - i} changed")
+        n += 1
+    frame, seq = board.packet(_HB, struct.pack("<I", 9), tag=bytes(6))
+    _refused(board, frame, seq, _HB, "a tag of zeros")
+
+    def check(b: Board, drawn) -> None:
+        frame, mutated = drawn
+        if mutated == frame:
+            return
+        before = b.heartbeat_after(mutated)
+        if any(m.name == "ack" for m in before):
+            raise Violation("a mutated signed frame was acked", mutated)
+
+    gentle = st.integers(-int(GENTLE * 32767), int(GENTLE * 32767))
+    signed = st.builds(
+        lambda seq, m1, m2, m3, ttl: encode_raw(
+            "set_speeds", seq, {"m1": m1, "m2": m2, "m3": m3, "ttl_ms": ttl}, signer=board.signer
+        ),
+        st.integers(0, 255),
+        gentle,
+        gentle,
+        gentle,
+        st.integers(1, 300),
+    )
+    strategy = signed.flatmap(lambda f: st.tuples(st.just(f), ps.mutations(f)))
+    n += 1 + given_frames(board, strategy, check, s)
+    board.stop()
+    return n
+
+
+@rule("signing.counters", "7", "a counter not above the link's last and the floor is nack 9", "key")
+def counters(board: Board, s: Settings) -> int:
+    frame, seq = board.packet(_HB, struct.pack("<I", 1))
+    a = board.ask(frame, seq, _HB)
+    if a is None or a.name != "ack":
+        raise Violation(f"a signed heartbeat got {show(a)}", frame)
+    last = board.signer.last
+    _refused(board, frame, seq, _HB, "the same signed frame again (a replay)")
+    for c, what in ((last, "the last counter again"), (last - 1, "one below the last")):
+        f, q = board.packet(_HB, struct.pack("<I", 2), counter=c)
+        _refused(board, f, q, _HB, f"a new frame with {what}")
+    f, q = board.packet(_HB, struct.pack("<I", 4), counter=board.signer.counter())
+    a = board.ask(f, q, _HB)
+    if a is None or a.name != "ack":
+        raise Violation(f"a fresh counter after those got {show(a)}", f)
+    return 4
+
+
+def _floor(board: Board) -> int:
+    """counter_floor, from the identity a get_info brings (a new session)."""
+    board.session()
+    if board.identity is None:
+        raise Violation("get_info brought no identity (SPEC.md 5: new in 1.1)")
+    return int(board.identity["counter_floor"])
+
+
+@rule("signing.links", "7", "a ninth link id forgets the quietest and raises the floor", "key")
+def links(board: Board, s: Settings) -> int:
+    first = None
+    for k in range(9):
+        lid = 100 + k
+        f, q = board.packet(_HB, struct.pack("<I", k), link_id=lid)
+        a = board.ask(f, q, _HB)
+        if a is None or a.name != "ack":
+            raise Violation(f"a signed heartbeat on link id {lid} got {show(a)}", f)
+        if first is None:
+            first = (f, q)
+    # the board tracks 8 ids: one was forgotten, and nothing it sent may come back
+    _refused(board, first[0], first[1], _HB, "the first link's frame again, after 9 link ids")
+    if _floor(board) < board.signer.last - (1 << 40):
+        raise Violation("identity's counter_floor lies far below the counters just taken")
+    return 10
+
+
+@rule("signing.floor_told", "5, 7", "identity's counter_floor is the highest counter taken", "key")
+def floor_told(board: Board, s: Settings) -> int:
+    board.heartbeat_after(b"")
+    last = board.signer.last
+    floor = _floor(board)
+    if floor < last:
+        raise Violation(
+            f"identity says counter_floor {floor}, below the counter {last} the board just took: "
+            "a host that lagged would be refused without knowing why"
+        )
+    return 1
+
+
+@rule("signing.fault8", "7", "refusals are reported by fault 8 at most once a second", "key")
+def fault8(board: Board, s: Settings) -> int:
+    time.sleep(1.05)  # since any earlier fault 8
+    board.faults.clear()
+    for _ in range(20):
+        board.write(encode("heartbeat", board.next_seq(), host_ms=0))
+        board.drain(0.02)
+    board.drain(0.3)
+    at = [f.raw[1] for f in board.faults if f.raw[0] == schema.FAULT_AUTH]  # board_ms
+    if not at:
+        raise Violation("20 refused commands brought no fault 8")
+    gaps = [(b - a) & 0x3FFFFFFF for a, b in zip(at, at[1:], strict=False)]
+    if any(g < 990 for g in gaps):
+        raise Violation(
+            f"20 refused commands brought {len(at)} fault 8, {min(gaps)} ms apart (board_ms): "
+            "at most one a second"
+        )
+    return 1
+
+
+class _Peer:
+    def __init__(self, host: str, port: int) -> None:
+        self.sock = socket.create_connection((host, port), timeout=2)
+        self.sock.settimeout(0.02)
+        self.decoder = StreamDecoder()
+
+    def ask(self, frame: bytes, seq: int, msg_id: int, seconds: float = 0.6):
+        self.sock.sendall(frame)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                continue
+            if not data:
+                return None
+            a = answer(self.decoder.feed(data), seq, msg_id)
+            if a is not None:
+                return a
+        return None
+
+
+@rule(
+    "signing.tcp", "4, 7", "a TCP newcomer that cannot sign neither stops nor takes over", "key+tcp"
+)
+def tcp_newcomer(board: Board, s: Settings) -> int:
+    host, port = board.url[len("socket://") :].rsplit(":", 1)
+    board.gentle(ttl_ms=4000)
+    peers = []
+    try:
+        for what, signer in (("unsigned", None), ("wrongly signed", Signer(bytes(32), 1))):
+            peer = _Peer(host, int(port))
+            peers.append(peer)
+            for name in ("get_info", "stop"):
+                seq = 7
+                a = peer.ask(encode(name, seq, signer=signer), seq, schema.BY_NAME[name][0])
+                if a is not None and a.name == "ack":
+                    raise Violation(f"a {what} {name} on a new TCP connection was acked")
+                board.heartbeat_after(b"")  # the host that holds the link is still heard
+                _running(board, f"a {what} {name} on a new TCP connection")
+    except OSError as e:
+        raise Violation(f"the holder's link broke after a newcomer connected: {e}") from e
+    finally:
+        for p in peers:
+            p.sock.close()
+        board.stop()
+    return 4
+
+
+def _reboot(board: Board, s: Settings) -> None:
+    """Reboot the board and wait until it answers again, acting on nothing meanwhile (the
+    probe is an unknown message id: nack 1, which no seq rule sees)."""
+    board.close()
+    s.reboot()
+    end = time.monotonic() + 15.0
+    opened = False
+    while time.monotonic() < end:
+        try:
+            if not opened:
+                board.open(timeout_s=max(end - time.monotonic(), 0.1))
+                opened = True
+            frame, seq = board.packet(0x7F, b"", sign=False)
+            if board.ask(frame, seq, 0x7F, 0.3) is not None:
+                board.drain(0.1)
+                return
+        except OSError:  # pyserial's SerialException too: the port (or TCP server) not back yet
+            if opened:
+                board.close()
+            opened = False
+            time.sleep(0.2)
+    raise Violation("the board did not answer within 15 s of the reboot")
+
+
+def _peek_floor(board: Board) -> int:
+    """The floor, from the identity an unsigned get_info brings (refused: nothing acted on);
+    the kit's signer counts on from it."""
+    seq = board.next_seq()
+    got = board.answer_to(encode("get_info", seq), seq, 0x04)
+    ids = [m.fields() for m in got if m.name == "identity"]
+    if not ids:
+        raise Violation("a refused get_info was not answered identity (SPEC.md 7)")
+    floor = int(ids[-1]["counter_floor"])
+    board.signer.raise_to(floor)
+    return floor
+
+
+@rule(
+    "reboot.floor", "7", "a reboot reopens no replay window; the floor moves little", "key+reboot"
+)
+def reboot_floor(board: Board, s: Settings) -> int:
+    frame, seq = board.packet(_HB, struct.pack("<I", 11))
+    a = board.ask(frame, seq, _HB)
+    if a is None or a.name != "ack":
+        raise Violation(f"a signed heartbeat got {show(a)}", frame)
+    _reboot(board, s)
+    _refused(board, frame, seq, _HB, "a command taken before the reboot, again")
+    _peek_floor(board)
+    board.session()  # the first command acted on after the boot
+    taken = board.signer.last
+    _reboot(board, s)
+    floor = _peek_floor(board)
+    board.session()
+    if floor - taken > (1 << 16):
+        raise Violation(
+            f"one command after a boot, then a reboot: the floor moved {floor - taken} past it, "
+            f"more than 2^16; a board that reboots often would lock its hosts out (SPEC.md 7)"
+        )
+    return 2
+
+
+@rule("reboot.first_seq", "4.2", "the first command after boot is new whatever its seq", "reboot")
+def reboot_first_seq(board: Board, s: Settings) -> int:
+    n = 0
+    # seqs that a board which kept its last seq, or started from 0, would drop as older
+    for last, first in ((60, 190), (200, 130)):
+        seq = last
+        got = board.answer_to(encode("get_info", seq, signer=board.signer), seq, 0x04)
+        if show(answer(got, seq, 0x04)) != "ack":
+            raise Violation(f"get_info (seq {seq}) got {show(answer(got, seq, 0x04))}")
+        board.seq = seq
+        _reboot(board, s)
+        if board.signs:
+            _peek_floor(board)
+        frame = encode("heartbeat", first, signer=board.signer, host_ms=0)
+        a = board.ask(frame, first, _HB)
+        if a is None or a.name != "ack":
+            raise Violation(
+                f"the first command after a reboot (seq {first}; {last} before it) got "
+                f"{show(a)}, not ack",
+                frame,
+            )
+        board.seq = first
+        n += 1
+    board.session()
+    return n
