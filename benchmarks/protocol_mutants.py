@@ -50,6 +50,28 @@ MUTANTS: list[Mutant] = [
         "            return self._fail(C_FRAMING)",
     ),
     Mutant(
+        "a final 0x01 block refused",
+        "framing.cobs",
+        "codec.py",
+        "        if code == 0:\n            return -1\n        i += 1",
+        "        if code == 0 or (code == 1 and i == n - 1):\n"
+        "            return -1\n        i += 1",
+    ),
+    Mutant(
+        "a final full block adds a zero",
+        "framing.cobs",
+        "codec.py",
+        "        if code != 0xFF and i < n:",
+        "        if code != 0xFF and i < n or code == 0xFF and i == n:",
+    ),
+    Mutant(
+        "a calibration's retry answered at once",
+        "busy",
+        "app.py",
+        "            if self.calib_seq == c.seq:\n                return",
+        "            if False:\n                return",
+    ),
+    Mutant(
         "a 9-byte packet is short",
         "short",
         "codec.py",
@@ -443,6 +465,7 @@ MUTANTS: list[Mutant] = [
 ]
 
 UNOBSERVABLE = [
+    ("the last counter, 2^48 - 1", "taking it would leave the board deaf until it is re-keyed"),
     ("battery low: nack 8, fault 4", "the kit cannot lower a board's battery through the link"),
     ("the kick (kick_ms, kick_threshold)", "a kick drives a motor at full speed; the kit never"),
     ("maintenance", "it resets the board into a mode without the protocol"),

@@ -368,7 +368,8 @@ class Board:
         self._battery_check_ms = now_ms
         volts = self.battery()
         self.battery_v = volts
-        self._battery_raw = int(volts * 50)
+        # telemetry units of 1/50 V, rounded as SPEC.md 5 says (x * N, halves away from zero)
+        self._battery_raw = int(volts * 50 + 0.5) if volts > 0 else 0
         if not self.battery_low and volts < self.low_battery_v:
             self.battery_low = True
             self.stop()

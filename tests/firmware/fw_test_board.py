@@ -72,6 +72,17 @@ def test_run_stops_the_motors_when_its_tasks_end():
     assert not board.running() and board.link_losses == 1
 
 
+def test_the_battery_is_rounded_as_the_spec_rounds_physical_values():
+    # SPEC.md 5: round(x * 50), halves away from zero: 3.91 V is 196, not 195 (truncated)
+    for volts, raw in ((3.91, 196), (3.93, 197), (3.7, 185), (0.0, 0)):
+        board, link, host, pwms = setup()
+        board.battery = lambda: volts
+        board.poll(2000)
+        board.telemetry(2001)
+        t = [g for g in host.read(link) if g[0] == "telemetry"][-1]
+        assert t[2][15] == raw, (volts, t[2][15])
+
+
 def test_low_battery_stops_the_motors_and_refuses_to_start_them():
     volts = [4.0]
     board, link, host, pwms = setup()

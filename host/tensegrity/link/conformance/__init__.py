@@ -90,6 +90,8 @@ def _session(board: Board, s: Settings) -> int:
             "info"
         ):
             raise Violation(f"get_info was answered {names}, not info, identity, ack", frame)
+        if board.signer is None and board.identity["signing"] != 0:
+            raise Violation("the board took an unsigned get_info but says signing 1 in identity")
         if board.identity["schema_hash"] != SCHEMA_HASH:
             raise Violation(
                 f"the board's schema hash is {board.identity['schema_hash']:#010x}, SPEC.md "

@@ -63,6 +63,43 @@ def longest(board: Board, s: Settings) -> int:
     return n + 1
 
 
+@rule("framing.cobs", "1", "a final full block in either form, and a final 0x01 block, decode")
+def cobs_forms(board: Board, s: Settings) -> int:
+    import binascii
+
+    from cobs import cobs
+
+    # an unknown id whose packet ends with a run of 254 non-zero bytes: COBS ends it with an
+    # 0xFF block; the non-canonical form adds a 0x01 block after it. Both are nack 1.
+    for form in ("canonical", "with a 0x01 block after it"):
+        for first in range(1, 256):
+            seq = board.next_seq() or board.next_seq()
+            body = struct.pack("<BBBBB", 1, 0, seq, 0x7F, 247) + bytes([first]) + b"\x5a" * 246
+            packet = body + struct.pack("<I", binascii.crc32(body))
+            if 0 not in packet[2:]:
+                break
+        frame = cobs.encode(packet) + b"\x00"
+        if frame[-256] != 0xFF:
+            raise AssertionError("the kit's own frame does not end with a full block")
+        if form != "canonical":
+            frame = frame[:-1] + b"\x01\x00"
+        a = board.ask(frame, seq, 0x7F)
+        if a is None or a.name != "nack" or a.raw[2] != schema.ERR_UNKNOWN_MSG:
+            raise Violation(
+                f"a packet ending in a full 254-byte block ({form}) got {show(a)}", frame
+            )
+    # a command whose CRC ends in 0x00: its frame ends with a 0x01 block (1 frame in 256)
+    for host_ms in range(100000):
+        frame, seq = board.packet(_HB, struct.pack("<I", host_ms))
+        if frame[-2] == 0x01 and cobs.decode(frame[:-1])[-1] == 0:
+            break
+        board.seq = (board.seq - 1) & 0xFF  # not sent: its seq is free again
+    a = board.ask(frame, seq, _HB)
+    if a is None or a.name != "ack":
+        raise Violation(f"a heartbeat whose CRC ends in 0x00 got {show(a)}, not ack", frame)
+    return 3
+
+
 @rule("crc", "2, 3.3", "a frame whose CRC does not match is dropped unanswered")
 def crc(board: Board, s: Settings) -> int:
     from cobs import cobs

@@ -116,11 +116,18 @@ def nack_retry(board: Board, s: Settings) -> int:
 @rule("busy", "4", "set_speeds during a calibration is nack 6 and moves nothing")
 def busy(board: Board, s: Settings) -> int:
     seq = board.next_seq()
-    board.write(board.command("calibrate_imu", seq, samples=100))
-    got = board.drain(0.05)
+    board.write(board.command("calibrate_imu", seq, samples=200))
+    got = board.drain(0.03)
     early = answer(got, seq, 0x06)
     if early is not None and early.name == "nack" and early.raw[2] == schema.ERR_IMU:
         return 0  # no IMU: nothing to be busy with
+    # a retry before it is done gets no answer (200 samples: 0.4 s at the fastest, 500 Hz)
+    board.write(board.command("calibrate_imu", seq, samples=200))
+    got += board.drain(0.1)
+    if early is None and answer(got, seq, 0x06) is not None:
+        raise Violation(
+            f"a retry of calibrate_imu under way was answered {show(answer(got, seq, 6))}"
+        )
     a = board.send("set_speeds", m1=GENTLE, m2=0.0, m3=0.0, ttl_ms=300)
     if a is None or a.name != "nack" or a.raw[2] != schema.ERR_BUSY:
         board.stop()
@@ -128,14 +135,14 @@ def busy(board: Board, s: Settings) -> int:
     m = board.motors(0.1)
     if m is not None and any(m):
         raise Violation(f"motors at {m} after a refused set_speeds")
-    # the calibration's own answer comes (100 samples: 0.5 s at 200 Hz, 2 s at 50 Hz)
-    end = time.monotonic() + 3.0
+    # the calibration's own answer comes (200 samples: 1 s at 200 Hz, 4 s at 50 Hz)
+    end = time.monotonic() + 4.5
     done = early
     while done is None and time.monotonic() < end:
         done = answer(board.read(), seq, 0x06)
     if done is None:
-        raise Violation("calibrate_imu (100 samples) was never answered")
-    return 2
+        raise Violation("calibrate_imu (200 samples) was never answered within 4.5 s")
+    return 3
 
 
 @rule("ttl", "4", "set_speeds stops by itself after ttl_ms; 0 is the default; a new one replaces")
@@ -216,12 +223,14 @@ def _deadline(board: Board, took: float | None, timeout_ms: int) -> None:
 @rule("link_loss", "4", "silence for link_timeout_ms while a motor runs: motors off, fault 1")
 def link_loss(board: Board, s: Settings) -> int:
     took = _silence_stop(board, 0.8)
-    m = board.motors() if took is not None else None
-    board.stop()
-    if m is not None and any(m):
-        raise Violation(f"motors at {m} after the link-loss fault")
     _deadline(board, took, 250)
-    return 2
+    # stopped until a new set_speeds: heartbeats (acked) do not start them again
+    start, _, last = _running_span(board, 0.25)
+    board.stop()
+    after = [t for t in board.telemetry_log]
+    if last or (start is not None and after and any(after[-1].raw[12:15])):
+        raise Violation("the motors ran again after the link-loss stop, on heartbeats alone")
+    return 3
 
 
 @rule("link_loss.not_fed", "4", "nacked, stale, malformed or refused frames do not feed it")
@@ -382,6 +391,17 @@ def dropped(board: Board, s: Settings) -> int:
     _needs_telemetry(board)
     board.drain(0.1)
     before = board.telemetry.fields()["dropped"]
+    # an oversize run sent in pieces is one oversize (the count does not depend on how it comes)
+    for _ in range(4):
+        board.write(b"\x01" * 100)
+        board.drain(0.02)
+    board.heartbeat_after(b"\x00")
+    board.drain(0.1)
+    board.motors(0.05)
+    grew = (board.telemetry.fields()["dropped"] - before) & 0xFF
+    if grew != 1:
+        raise Violation(f"a 400-byte run in four pieces: dropped grew by {grew}, not 1")
+    before = board.telemetry.fields()["dropped"]
     hb, _ = board.packet(_HB, struct.pack("<I", 3), sign=False)
     bad = bytearray(hb)
     bad[3] ^= 0x10  # inside the packet: the CRC no longer matches
@@ -397,4 +417,4 @@ def dropped(board: Board, s: Settings) -> int:
             f"{grew}, not 8",
             damaged,
         )
-    return 8
+    return 9
