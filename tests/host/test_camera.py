@@ -373,7 +373,9 @@ def test_the_simulated_board_camera_streams_to_a_tracker_on_its_own_thread(tmp_p
             assert abs(time.monotonic() - p.t_s) < scaled(2.0)  # the frames' own timestamps
             assert abs(tracker.pose_at(p.t_s).x_cm - p.x_cm) < 1e-9
             truth = stream.board.sim.markers()[:, :2].mean(0) * 100
-            assert np.hypot(p.x_cm - truth[0], p.y_cm - truth[1]) < 0.2  # cm
+            # one frame's fix: 0.02-0.08 cm on an idle or busy machine, once 0.30 cm in a full
+            # test run on 2 loaded cores (which frames the floor was located from varies)
+            assert np.hypot(p.x_cm - truth[0], p.y_cm - truth[1]) < 0.5  # cm
         finally:
             tracker.close()
     finally:
