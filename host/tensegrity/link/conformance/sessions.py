@@ -225,10 +225,11 @@ def link_loss(board: Board, s: Settings) -> int:
     took = _silence_stop(board, 0.8)
     _deadline(board, took, 250)
     # stopped until a new set_speeds: heartbeats (acked) do not start them again
-    start, _, last = _running_span(board, 0.25)
+    fault_ms = next(f.raw[1] for f in board.faults if f.raw[0] == schema.FAULT_LINK_LOST)
+    _running_span(board, 0.25)
     board.stop()
-    after = [t for t in board.telemetry_log]
-    if last or (start is not None and after and any(after[-1].raw[12:15])):
+    later = [t for t in board.telemetry_log if 0 < (t.raw[0] - fault_ms) & 0x3FFFFFFF < 1 << 29]
+    if any(any(t.raw[12:15]) for t in later):
         raise Violation("the motors ran again after the link-loss stop, on heartbeats alone")
     return 3
 
