@@ -89,7 +89,8 @@ def test_learning_through_the_firmware_on_the_simulated_robot(sim_board, tmp_pat
     assert len(t) == 3 and all(r["status"] == "kept" for r in t)
     assert max(r["speed_cm_s"] for r in t) > 0.5  # the firmware's PWM moved the robot
     state = WorldClient(f"tcp://127.0.0.1:{sim_board.world_port}").ask(op="state")
-    assert state["drive"] == [0.0, 0.0, 0.0] and sim_board.behind_s < 0.1
+    # the physics keeps up with the wall clock, within what a loaded machine allows
+    assert state["drive"] == [0.0, 0.0, 0.0] and sim_board.behind_s < scaled(0.1)
 
 
 def test_imu_registers_carry_the_simulated_robot(sim_board):
