@@ -3,8 +3,10 @@ Each rule tries the boundary cases that break it first, then hypothesis explores
 
 from __future__ import annotations
 
+import binascii
 import struct
 
+from cobs import cobs
 from tensegrity_protocol import schema
 
 from .board import GENTLE, Board, Violation, answer, show, wire, with_crc
@@ -65,9 +67,6 @@ def longest(board: Board, s: Settings) -> int:
 
 @rule("framing.cobs", "1", "a final full block in either form, and a final 0x01 block, decode")
 def cobs_forms(board: Board, s: Settings) -> int:
-    import binascii
-
-    from cobs import cobs
 
     # an unknown id whose packet ends with a run of 254 non-zero bytes: COBS ends it with an
     # 0xFF block; the non-canonical form adds a 0x01 block after it. Both are nack 1.
@@ -102,7 +101,6 @@ def cobs_forms(board: Board, s: Settings) -> int:
 
 @rule("crc", "2, 3.3", "a frame whose CRC does not match is dropped unanswered")
 def crc(board: Board, s: Settings) -> int:
-    from cobs import cobs
     from hypothesis import strategies as st
     from tensegrity_protocol import strategies as ps
 
@@ -346,8 +344,6 @@ def refusals_random(board: Board, s: Settings) -> int:
         frame, counter, error = drawn
         if error is None:  # a CRC case: covered by the crc rule
             return
-        from cobs import cobs
-
         packet = cobs.decode(frame[:-1])
         seq, msg_id = packet[2], packet[3]
         a = answer(b.answer_to(frame, seq, msg_id), seq, msg_id)

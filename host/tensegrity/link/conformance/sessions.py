@@ -263,15 +263,7 @@ def not_fed(board: Board, s: Settings) -> int:
 
 @rule("link_loss.timeout", "4, 5", "set_config's link_timeout_ms sets the deadline")
 def link_timeout(board: Board, s: Settings) -> int:
-    board.must_ack(
-        "set_config",
-        telemetry_hz=50,
-        kick_ms=0,
-        kick_threshold=1.0,
-        accel_range=0,
-        gyro_range=0,
-        link_timeout_ms=100,
-    )
+    board.no_kick(link_timeout_ms=100)
     took = _silence_stop(board, 0.5)
     board.stop()
     board.session()
@@ -322,23 +314,12 @@ def _period(board: Board, seconds: float) -> float | None:
 
 @rule("telemetry.rate", "4, 5", "telemetry comes every 1/telemetry_hz; 0 stops it")
 def rate(board: Board, s: Settings) -> int:
-    def config(hz: int) -> None:
-        board.must_ack(
-            "set_config",
-            telemetry_hz=hz,
-            kick_ms=0,
-            kick_threshold=1.0,
-            accel_range=0,
-            gyro_range=0,
-            link_timeout_ms=250,
-        )
-
-    config(20)
+    board.no_kick(telemetry_hz=20)
     period = _period(board, 0.5)
     if period is None or not 45 <= period <= 55:
         board.session()
         raise Violation(f"telemetry_hz 20: a frame every {period} ms (board_ms), not 50")
-    config(0)
+    board.no_kick(telemetry_hz=0)
     board.drain(0.1)
     board.telemetry_log.clear()
     board.drain(0.3)

@@ -7,10 +7,11 @@ import socket
 import struct
 import time
 
+from cobs import cobs
 from tensegrity_protocol import schema
 
 from ..codec import Signer, StreamDecoder, encode, encode_raw
-from .board import GENTLE, Board, Violation, answer, show
+from .board import GENTLE, Board, Violation, answer, show, wire, with_crc
 from .registry import Settings, given_frames, rule
 
 _HB = 0x03
@@ -81,12 +82,8 @@ def tags(board: Board, s: Settings) -> int:
     n += 1
     for i in range(6):  # each byte of the tag
         good, seq = board.packet(_HB, struct.pack("<I", i))
-        from cobs import cobs
-
         p = bytearray(cobs.decode(good[:-1]))
         p[-5 - i] ^= 0x01  # the tag ends 4 bytes before the packet's end
-        from .board import wire, with_crc
-
         _refused(board, wire(with_crc(bytes(p[:-4]))), seq, _HB, f"tag byte {5 - i} changed")
         n += 1
     frame, seq = board.packet(_HB, struct.pack("<I", 9), tag=bytes(6))
