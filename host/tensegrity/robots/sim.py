@@ -34,7 +34,12 @@ class SimDriver:
         self._target, self._kick_steps, self._step = target, kick_steps, 0
 
     def hold(self, seconds: float) -> None:
-        n = max(0, round(seconds / self.robot.params.timestep))
+        # in whole steps from the step the clock is at: data.time is a sum of steps that
+        # drifts in its last bits, and seconds / timestep alone can round to a step more or
+        # less than the fast path (SimRobot.trial) takes
+        dt = self.robot.params.timestep
+        now = self.now()
+        n = max(0, round((now + seconds) / dt) - round(now / dt))
         self._step = self.robot._advance(n, self._step, self._kick_steps, self._target)
 
     def stop(self) -> None:
