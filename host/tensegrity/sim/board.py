@@ -54,7 +54,7 @@ class SimBoard(VirtualBoard):
         self._sim_t0 = time.monotonic()
         self._sim_start = float(self.sim.data.time)
         self._reference = self.sim.markers()
-        self._v2 = getattr(self.sim.params, "model", "v1") == "v2"
+        self._v2 = getattr(self.sim.params, "model", "v1") != "v1"  # v2 and v3
         imu = Mpu6050(seed=seed, sample=self._imu_sample)
         super().__init__(root, board, imu=imu, **kwargs)
         self.world = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -84,7 +84,7 @@ class SimBoard(VirtualBoard):
                 done = 0
                 while done < n:
                     k = min(chunk, n - done)
-                    self.sim._mj.mj_step(self.sim.model, self.sim.data, nstep=k)
+                    self.sim._steps(k, last=True)  # the sensors in the step read only
                     done += k
                     acc, gyro = self.sim.imu()
                     self.imu.feed(k * dt, acc / G, np.degrees(gyro))

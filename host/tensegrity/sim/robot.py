@@ -23,8 +23,8 @@ __all__ = ["SimRobot", "SimTrialResult", "loaded_poses", "model_xml", "planar_ya
 
 
 def model_xml(params, variant: str) -> str:
-    """The MJCF of a variant in the parameters' model (v1 or v2)."""
-    if getattr(params, "model", "v1") != "v2":
+    """The MJCF of a variant in the parameters' model (v1, v2 or v3)."""
+    if getattr(params, "model", "v1") == "v1":
         return build_mjcf(params, variant)
     from .model_v2 import build_mjcf_v2
 
@@ -111,11 +111,11 @@ class SimRobot:
         self.yaw_limit_rad = yaw_limit_rad
         self.model = mujoco.MjModel.from_xml_string(model_xml(self.params, variant))
         self.data = mujoco.MjData(self.model)
-        self._v2 = getattr(self.params, "model", "v1") == "v2"
+        self._v2 = getattr(self.params, "model", "v1") != "v1"  # v2 and v3's DC motors
         self._sites = np.array(
             [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f"end{i}") for i in range(12)]
         )
-        # the command of each motor at full speed: a speed (v1's servo) or the drive (v2)
+        # the command of each motor at full speed: a speed (v1's servo) or the drive (v2, v3)
         self._omega = self.model.actuator_ctrlrange[:3, 1].copy()
         self._friction0 = self.model.geom_friction.copy()
         self._free_joints = [
@@ -242,17 +242,36 @@ class SimRobot:
         return SimTrialResult(result, np.array(yaws), amplitude)
 
     def _advance(self, n: int, step: int, kick_steps: int, target: np.ndarray) -> int:
-        """n steps on from `step` steps into a gait, ending its kick-start where it ends."""
+        """n steps on from `step` steps into a gait, ending its kick-start where it ends.
+
+        All but the last step skip the sensors, which no trial reads between its samples (a
+        quarter of a step's cost: the accelerometer needs the constraint forces propagated
+        through the bodies): the trajectory, the markers and the readings after it are those
+        of stepping with the sensors on."""
         if step < kick_steps <= step + n:
             first = kick_steps - step
-            if first:
-                self._mj.mj_step(self.model, self.data, nstep=first)
+            self._steps(first, last=first == n)
             self.data.ctrl[:3] = target
-            if n - first:
-                self._mj.mj_step(self.model, self.data, nstep=n - first)
-        elif n:
-            self._mj.mj_step(self.model, self.data, nstep=n)
+            self._steps(n - first, last=True)
+        else:
+            self._steps(n, last=True)
         return step + n
+
+    def _steps(self, n: int, last: bool) -> None:
+        """n steps, the sensors off but in the last one when `last`."""
+        if n <= 0:
+            return
+        mj, m, d = self._mj, self.model, self.data
+        quiet = n - 1 if last else n
+        if quiet:
+            flags = int(m.opt.disableflags)
+            m.opt.disableflags = flags | int(mj.mjtDisableBit.mjDSBL_SENSOR)
+            try:
+                mj.mj_step(m, d, nstep=quiet)
+            finally:
+                m.opt.disableflags = flags
+        if last:
+            mj.mj_step(m, d)
 
 
 def record(
@@ -277,7 +296,7 @@ def record(
     t, acc, gyro, markers = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 12, 3))
     try:
         for i in range(n):
-            robot._mj.mj_step(robot.model, robot.data, nstep=steps)
+            robot._steps(steps, last=True)  # the sensors in the step sampled only
             t[i] = (i + 1) * steps * robot.params.timestep
             acc[i], gyro[i] = robot.imu()
             markers[i] = robot.markers()
