@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from tensegrity.run import LearningRun, RunSettings
 from tensegrity.sim.model import SimParams, build_mjcf, nodes, springs
+from tensegrity.sim.models import default_params
 from tensegrity.sim.robot import SimRobot, planar_yaw, record
 
 
@@ -99,7 +100,7 @@ def test_the_trial_through_robot_trials_is_the_fast_path_trial():
     # one trial definition: the simulated robot as a robot and a tracker behind RobotTrials
     from tensegrity.rigs import SimTrials
 
-    for model_params in (None, SimParams()):
+    for model_params in (None, default_params("v2"), SimParams()):
         source = SimTrials("intact", 11, params=model_params)
         fast = SimRobot("intact", source.sim.params, seed=11)
         for attempt, x in enumerate(([0.05, 1.0, 0.05], [0.0, 0.0, 1.0], [0.7, 0.2, 0.4])):
@@ -143,8 +144,8 @@ def test_imu_reads_gravity_at_rest_and_the_robot_stays_put(intact):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="model v2 at rest chatters: the board's gyro reads 0.08-0.22 rad/s with the motors "
-    "off, though the robot neither travels nor turns (cause not yet found)",
+    reason="models v2 and v3 at rest chatter: the board's gyro reads 0.07-0.23 rad/s with the "
+    "motors off, though the robot neither travels nor turns (cause not yet found)",
 )
 def test_the_gyro_is_quiet_at_rest(intact):
     intact._place(np.random.default_rng(0))

@@ -91,7 +91,7 @@ def add_parser(sub) -> None:
     )
     sb.add_argument(
         "--model",
-        choices=["v1", "v2"],
+        choices=["v1", "v2", "v3"],
         default=None,
         help="the simulator model (default: the current default)",
     )
@@ -146,9 +146,9 @@ def add_parser(sub) -> None:
     )
     calib.add_argument(
         "--model",
-        choices=("v1", "v2"),
-        default="v2",
-        help="the simulator model whose free parameters are fitted (default v2)",
+        choices=("v1", "v2", "v3"),
+        default="v3",
+        help="the simulator model whose free parameters are fitted (default v3)",
     )
     calib.add_argument(
         "--out",

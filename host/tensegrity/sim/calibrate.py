@@ -3,8 +3,9 @@
 Targets (Rieffel & Mouret 2018; see docs/simulation.md): the intact robot's best gaits around
 12-18 cm/s (15 taken), the rigid replica at 62% and the damaged robot at 57% of the intact robot's
 best, vertical marker amplitude 2.3 cm soft and 0.99 cm rigid, and few trials stopped on yaw.
-Model v2 is also held to its physics: a static sag of at most 5% of the strut length, a damaged
-robot at least 75% as tall as the intact one, and at most 3 N of eccentric force per motor.
+Models v2 and v3 are also held to their physics: a static sag of at most 5% of the strut
+length, a damaged robot at least 75% as tall as the intact one, and at most 3 N of eccentric
+force per motor.
 Outcomes are chaotic, so every candidate is scored over several seeds (4 by default).
 """
 
@@ -46,7 +47,7 @@ FREE_V2 = (
     ("spring_damping", 0.005, 0.2),  # N s/m
     ("torsional_friction", 0.0001, 0.002),
 )
-FREE_BY_MODEL = {"v1": FREE, "v2": FREE_V2}
+FREE_BY_MODEL = {"v1": FREE, "v2": FREE_V2, "v3": FREE_V2}
 MAX_FORCE_N = 3.0
 MAX_SAG = 0.05
 MIN_DAMAGED_HEIGHT = 0.75
@@ -113,7 +114,7 @@ def figures(
     out["rigid_ratio"] = best["rigid"] / max(best["intact"], 1e-6)
     out["damaged_ratio"] = best["damaged"] / max(best["intact"], 1e-6)
     out["yaw_stop_fraction"] = float(np.mean(yaw_stops))
-    if getattr(params, "model", "v1") == "v2":
+    if getattr(params, "model", "v1") != "v1":
         out.update(statics(params, springs_removed=(0, 7, 15)))
         out["peak_force_n"] = params.peak_force_n
     return out
@@ -211,7 +212,7 @@ def calibrate(
     on_score: Callable[[Score, bool], None] | None = None,
     done: list[dict] | None = None,
     gaits: np.ndarray = GAITS,
-    model: str = "v2",
+    model: str = "v3",
 ) -> Score:
     """CMA-ES over FREE (log space within bounds): exactly `evaluations` candidates scored.
 
@@ -292,7 +293,7 @@ def calibrate_to_file(
     seeds: int,
     on_score: Callable[[Score, bool], None] | None = None,
     gaits: np.ndarray = GAITS,
-    model: str = "v2",
+    model: str = "v3",
     resume: bool = True,
 ) -> Score:
     """calibrate(), journaled one JSON line per candidate in `path`; with `resume`, an existing

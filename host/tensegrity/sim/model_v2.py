@@ -101,6 +101,13 @@ class SimParamsV2:
             raise ValueError("contact time constants must be at least twice the timestep")
 
     model = MODEL
+    #: how the model is stepped and built (model v3 changes these; docs/simulation.md)
+    integrator = "implicitfast"
+    #: whether the feet collide with the other struts (v2: every geom of a strut does)
+    feet_touch_struts = True
+    #: the variants whose struts' capsules are tested against each other when the feet touch
+    #: the floor only (v3)
+    struts_meet = VARIANTS
 
     @property
     def eccentric_mass_kg(self) -> float:
@@ -133,7 +140,11 @@ def build_mjcf_v2(
     p: SimParamsV2, variant: str = "intact", rigid_poses: np.ndarray | None = None
 ) -> str:
     """The MJCF of a variant. The rigid replica needs the soft robot's loaded strut poses
-    (6 x [x, y, z, qw, qx, qy, qz], from `loaded_poses`)."""
+    (6 x [x, y, z, qw, qx, qy, qz], from `loaded_poses`).
+
+    Model v3's parameters (model_v3.SimParamsV3) build here too: its rigid replica is a frame
+    of struts and rods (`rod_tendons`) where v2's is one body."""
+    frame = getattr(p, "rigid_frame", False)
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; allowed: {', '.join(VARIANTS)}")
     L = p.strut_length
@@ -158,17 +169,32 @@ def build_mjcf_v2(
                 f'<body name="strut{k}" pos="{fmt(centre)}" quat="{fmt(quat)}">',
                 f'<freejoint name="free{k}"/>',
             ]
+        elif frame:
+            lines = [
+                f'<body name="strut{k}" pos="{fmt(pose[:3])}" quat="{fmt(pose[3:])}">',
+                f'<freejoint name="free{k}"/>',
+            ]
         else:
             lines = [f'<body name="strut{k}" pos="{fmt(pose[:3])}" quat="{fmt(pose[3:])}">']
+        # v2: every geom of a strut touches the floor and the other struts. v3: the feet
+        # touch the floor only; the capsules (which cover the strut ends) the floor, and each
+        # other in the variants whose struts can meet (contype 1 meets the floor's
+        # conaffinity 1, contype 2 a capsule's 2)
+        if p.feet_touch_struts:
+            caps_type, caps_affinity, foot_affinity = 1, 1, 1
+        elif variant in p.struts_meet:
+            caps_type, caps_affinity, foot_affinity = 3, 2, 0
+        else:
+            caps_type, caps_affinity, foot_affinity = 1, 0, 0
         lines.append(
             f'<geom name="strut{k}" type="capsule" size="{p.strut_radius:.6g} '
-            f'{half - p.foot_radius:.6g}" mass="{p.strut_mass:.6g}" contype="1" '
-            f'conaffinity="1" solref="{geom_solref}" rgba="0.15 0.15 0.15 1"/>'
+            f'{half - p.foot_radius:.6g}" mass="{p.strut_mass:.6g}" contype="{caps_type}" '
+            f'conaffinity="{caps_affinity}" solref="{geom_solref}" rgba="0.15 0.15 0.15 1"/>'
         )
         for s, z in ((0, -half), (1, half)):
             lines.append(
                 f'<geom name="foot{2 * k + s}" type="sphere" size="{p.foot_radius:.6g}" '
-                f'pos="0 0 {z:.6g}" mass="0" contype="1" conaffinity="1" '
+                f'pos="0 0 {z:.6g}" mass="0" contype="1" conaffinity="{foot_affinity}" '
                 f'solref="{foot_solref}" rgba="0.9 0.9 0.8 1"/>'
             )
         lines.append(f'<site name="end{2 * k}" pos="0 0 {-half:.6g}" size="0.002"/>')
@@ -193,18 +219,22 @@ def build_mjcf_v2(
         return "\n".join(lines)
 
     bodies = []
+    tendons, actuators = [], []
     if variant == "rigid":
         if rigid_poses is None:
             raise ValueError(
                 "the rigid replica is built in the soft robot's loaded shape: "
                 "give rigid_poses (loaded_poses of the intact robot)"
             )
-        inner = "\n".join(strut_xml(k, rigid_poses[k]) for k in range(6))
-        bodies.append(f'<body name="frame" pos="0 0 0"><freejoint name="free"/>{inner}</body>')
+        if frame:
+            bodies += [strut_xml(k, rigid_poses[k]) for k in range(6)]
+            tendons += rod_tendons(p, rigid_poses)
+        else:
+            inner = "\n".join(strut_xml(k, rigid_poses[k]) for k in range(6))
+            bodies.append(f'<body name="frame" pos="0 0 0"><freejoint name="free"/>{inner}</body>')
     else:
         bodies += [strut_xml(k, None) for k in range(6)]
 
-    tendons, actuators = [], []
     free = spring_free_lengths(p)
     if variant != "rigid":
         ramp_k = p.initial_tension / max(p.tension_ramp, 1e-6)
@@ -235,7 +265,7 @@ def build_mjcf_v2(
 
     return f"""<mujoco model="tensegrity-{variant}-v2">
 <compiler angle="degree" autolimits="true"/>
-<option timestep="{p.timestep:.6g}" integrator="implicitfast" cone="elliptic"/>
+<option timestep="{p.timestep:.6g}" integrator="{p.integrator}" cone="elliptic"/>
 <default>
   <geom friction="{p.friction:.6g} {p.torsional_friction:.6g} 0.0001" condim="4"
         contype="1" conaffinity="0"/>
@@ -260,3 +290,31 @@ def build_mjcf_v2(
 </sensor>
 </mujoco>
 """
+
+
+def strut_end_positions(poses: np.ndarray, strut_length: float) -> np.ndarray:
+    """The 12 strut ends (12, 3) of six strut poses (x, y, z, qw, qx, qy, qz); strut k's
+    ends 2k and 2k + 1 lie at -L/2 and +L/2 along its z axis."""
+    out = np.zeros((12, 3))
+    for k, pose in enumerate(poses):
+        w, x, y, z = pose[3:]
+        axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        out[2 * k] = pose[:3] - axis * strut_length / 2
+        out[2 * k + 1] = pose[:3] + axis * strut_length / 2
+    return out
+
+
+def rod_tendons(p, poses: np.ndarray) -> list[str]:
+    """The rigid replica's 24 rods where the springs were: straight members between strut ends
+    that push as well as pull (a spatial tendon's spring acts both ways about its one rest
+    length), at their length in the given shape, so that the frame stands unstressed."""
+    ends = strut_end_positions(poses, p.strut_length)
+    out = []
+    for r, (i, j) in enumerate(springs(p.strut_length)):
+        length = float(np.linalg.norm(ends[i] - ends[j]))
+        out.append(
+            f'<spatial name="rod{r}" stiffness="{p.rod_stiffness:.6g}" '
+            f'damping="{p.rod_damping:.6g}" springlength="{length:.6g}" width="0.0008" '
+            f'rgba="0.1 0.1 0.1 1"><site site="end{i}"/><site site="end{j}"/></spatial>'
+        )
+    return out

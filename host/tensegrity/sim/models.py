@@ -1,12 +1,13 @@
-"""The simulator's models by name: v1 (model.py, the first calibration) and v2 (model_v2.py,
-parameters from datasheets and the paper where they exist). Runs record theirs."""
+"""The simulator's models by name: v1 (model.py, the first calibration), v2 (model_v2.py,
+parameters from datasheets and the paper where they exist) and v3 (model_v3.py, v2 converged
+in its step, with a rigid replica that is a frame). Runs record theirs."""
 
 from __future__ import annotations
 
 from typing import Any
 
-DEFAULT_MODEL = "v2"
-MODELS = ("v1", "v2")
+DEFAULT_MODEL = "v3"
+MODELS = ("v1", "v2", "v3")
 
 
 def default_params(model: str = DEFAULT_MODEL) -> Any:
@@ -18,6 +19,10 @@ def default_params(model: str = DEFAULT_MODEL) -> Any:
         from .model_v2 import SimParamsV2
 
         return SimParamsV2()
+    if model == "v3":
+        from .model_v3 import SimParamsV3
+
+        return SimParamsV3()
     raise ValueError(f"unknown simulator model {model!r}; models: {', '.join(MODELS)}")
 
 

@@ -1,0 +1,124 @@
+"""Model v3: v2's parts stepped so that results do not depend on the step, a rigid replica
+that is a frame of struts and rods; and v2 built exactly as it was, so its runs reproduce."""
+
+import hashlib
+
+import mujoco
+import numpy as np
+import pytest
+from tensegrity.sim.geometry import springs
+from tensegrity.sim.models import DEFAULT_MODEL, default_params, params_from
+from tensegrity.sim.robot import SimRobot, loaded_poses, model_xml
+
+#: the MJCF model v2 was calibrated and its campaigns run with (docs/calibration/model-v2.jsonl)
+V2_SHA1 = {
+    "intact": "7812e1d7bbcf351beed6d7a2f01399cffa8d3a65",
+    "damaged": "5c1c489350f7d64e670c5817995327383545484f",
+    "rigid": "a0d1cda015196f23af64ea933711f2ead62c5bd2",
+}
+
+
+def test_v3_is_the_default_and_v1_v2_are_kept_by_name():
+    assert DEFAULT_MODEL == "v3" and default_params().model == "v3"
+    assert default_params("v2").model == "v2" and default_params("v1").model == "v1"
+    p = params_from("v3", {"rod_stiffness": 3000.0})
+    assert p.rod_stiffness == 3000.0 and p.timestep == default_params("v3").timestep
+    with pytest.raises(ValueError, match="rod_stiffness"):
+        p.with_(rod_stiffness=-1.0)
+
+
+@pytest.mark.parametrize("variant", sorted(V2_SHA1))
+def test_model_v2_is_built_byte_for_byte_as_it_was(variant):
+    xml = model_xml(default_params("v2"), variant)
+    assert hashlib.sha1(xml.encode()).hexdigest() == V2_SHA1[variant]
+
+
+def test_v3_rigid_replica_is_six_struts_held_by_24_rods_that_push_and_pull():
+    p = default_params("v3")
+    m = mujoco.MjModel.from_xml_string(model_xml(p, "rigid"))
+    free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    assert len(free) == 6  # v2's replica: one body
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_TENDON, t) for t in range(m.ntendon)]
+    assert names == [f"rod{r}" for r in range(24)]
+    np.testing.assert_array_equal(m.tendon_stiffness, p.rod_stiffness)
+    # one rest length: a rod pushes when shorter, where a spring's dead band would not
+    np.testing.assert_array_equal(m.tendon_lengthspring[:, 0], m.tendon_lengthspring[:, 1])
+    assert m.nu == 3  # the motors; no initial-tension actuators
+    # the rods join the strut ends the springs joined, at the soft robot's loaded shape
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    # at rest to the MJCF's 6 digits: 0.2 um, 4 mN in a rod, against the robot's 0.9 N weight
+    np.testing.assert_allclose(d.ten_length, m.tendon_lengthspring[:, 0], rtol=0, atol=2e-7)
+    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"end{i}") for i in range(12)]
+    for t, (i, j) in enumerate(springs(p.strut_length)):
+        assert np.linalg.norm(d.site_xpos[sites[i]] - d.site_xpos[sites[j]]) == pytest.approx(
+            d.ten_length[t], abs=1e-12
+        )
+    assert loaded_poses(p).shape == (6, 7)
+
+
+def _pair_distances(robot: SimRobot) -> np.ndarray:
+    e = robot.markers()
+    return np.linalg.norm(e[:, None] - e[None], axis=-1)
+
+
+def test_v3_rigid_frame_vibrates_a_little_where_v2_body_cannot():
+    x = np.array([0.0, 0.0, 1.0])
+    spread = {}
+    for model in ("v2", "v3"):
+        robot = SimRobot("rigid", default_params(model), seed=2)
+        robot.place_for(0)
+        target, _, _ = robot.targets(x)
+        robot.data.ctrl[:3] = target
+        d0 = _pair_distances(robot)
+        worst = 0.0
+        for _ in range(40):
+            robot._step(0.005)
+            worst = max(worst, float(np.abs(_pair_distances(robot) - d0).max()))
+        robot.stop()
+        spread[model] = worst
+        # standing still, the frame sags under its weight by a hair, the body not at all
+    assert spread["v2"] < 1e-9
+    assert 1e-6 < spread["v3"] < 2e-3  # stiff: under 2 mm at full drive, but not one body
+
+
+def test_v3_feet_touch_the_floor_and_the_struts_touch_each_other():
+    m = mujoco.MjModel.from_xml_string(model_xml(default_params("v3"), "damaged"))
+
+    def geom(name):
+        return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+    def collide(a, b):
+        a, b = geom(a), geom(b)
+        return bool(
+            (m.geom_contype[a] & m.geom_conaffinity[b])
+            or (m.geom_contype[b] & m.geom_conaffinity[a])
+        )
+
+    assert collide("foot0", "floor") and collide("strut0", "floor")
+    assert collide("strut0", "strut3")
+    assert not collide("foot0", "strut3") and not collide("foot0", "foot7")
+    v2 = mujoco.MjModel.from_xml_string(model_xml(default_params("v2"), "damaged"))
+    assert v2.geom_conaffinity[geom("foot0")] == 1  # v2's feet touched the struts too
+
+
+def test_stepping_without_the_sensors_reads_as_stepping_with_them():
+    # trials skip the sensors while they step (robot._advance), then compute them once: the
+    # trajectory, the markers and the IMU's readings are those of stepping with them on
+    p = default_params("v3")
+    fast, plain = (SimRobot("intact", p, seed=5) for _ in range(2))
+    for robot in (fast, plain):
+        robot.place_for(0)
+    target, kick, kick_steps = fast.targets(np.array([0.0, 1.0, 0.0]))
+    fast.data.ctrl[:3] = plain.data.ctrl[:3] = kick
+    flags = int(fast.model.opt.disableflags)
+    fast._advance(2 * kick_steps, 0, kick_steps, target)
+    assert int(fast.model.opt.disableflags) == flags
+    mujoco.mj_step(plain.model, plain.data, nstep=kick_steps)
+    plain.data.ctrl[:3] = target
+    mujoco.mj_step(plain.model, plain.data, nstep=kick_steps)
+    np.testing.assert_array_equal(fast.data.qpos, plain.data.qpos)
+    np.testing.assert_array_equal(fast.markers(), plain.markers())
+    for a, b in zip(fast.imu(), plain.imu(), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.linalg.norm(plain.imu()[0]) > 1.0  # a real reading, not zeros
