@@ -1,6 +1,7 @@
-"""How close the simulated robot (model v2 by default) is to the physical one and to the paper.
+"""How close the simulated robot (model v3 by default) is to the physical one and to the paper.
 
     python benchmarks/sim_fidelity.py --physics            # the physical targets, minutes
+    python benchmarks/sim_fidelity.py --rods 2000,20000,100000   # the rigid replica's rods
     python benchmarks/sim_fidelity.py [--campaign DIR]     # and the paper's story (a campaign)
     python benchmarks/sim_fidelity.py --story --campaign DIR   # the story alone
 
@@ -23,7 +24,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 from tensegrity.sim.calibrate import FREE_BY_MODEL, GAITS, heights  # noqa: E402
-from tensegrity.sim.models import default_params  # noqa: E402
+from tensegrity.sim.models import DEFAULT_MODEL, MODELS, default_params  # noqa: E402
 from tensegrity.sim.robot import RESETTLE_S, SimRobot  # noqa: E402
 
 PAPER = {"rigid_ratio": 7.1 / 11.5, "damaged_ratio": 6.5 / 11.5, "prior_random_ratio": 11.5 / 5.4}
@@ -129,15 +130,13 @@ def physics(model: str, seeds: int) -> None:
     )
     speeds, stops, sim_s, wall = gait_speeds(params, seeds)
     half, _, _, _ = gait_speeds(params.with_(timestep=params.timestep / 2), seeds)
-    spread = speeds.std(0, ddof=1)
-    change = np.abs(speeds.mean(0) - half.mean(0))
-    worst_ratio = float(np.max(change / np.maximum(spread, 1e-9)))
+    worst = convergence(params.timestep, speeds, half)
     report(
-        "timestep halved: |change| / seed spread, worst",
-        f"{worst_ratio:.2f}",
-        "< 1",
+        "step halved: |change| / its standard error",
+        f"{worst:.2f}",
+        "<= 2 every gait",
         "",
-        worst_ratio < 1.0,
+        worst <= 2.0,
     )
     yaw = float(np.mean(stops))
     report("trials stopped on yaw, corner gaits", f"{yaw:.2f}", "<= 0.30", "few", yaw <= 0.30)
@@ -148,6 +147,73 @@ def physics(model: str, seeds: int) -> None:
         + " ".join(f"{v:.1f}" for v in speeds.mean(0))
         + ")"
     )
+    amplitudes(params, seeds)
+
+
+def convergence(step: float, a: np.ndarray, b: np.ndarray) -> float:
+    """Per gait: the mean speed over the seeds at the step and at half of it, their difference
+    and its standard error (independent samples: chaotic contact decorrelates the trajectories
+    of one seed at two steps). Returns the worst |difference| / standard error."""
+    n_a, n_b = len(a), len(b)
+    diff = a.mean(0) - b.mean(0)
+    se = np.sqrt(a.var(0, ddof=1) / n_a + b.var(0, ddof=1) / n_b)
+    ratio = np.abs(diff) / np.maximum(se, 1e-12)
+    print(
+        f"  {'gait':>18s} {f'{step * 1e3:.3g} ms':>9s} {f'{step * 5e2:.3g} ms':>9s} "
+        f"{'change':>7s} {'s.e.':>6s} {'ratio':>6s}   (mean speed over {n_a} seeds, cm/s)"
+    )
+    for g, x in enumerate(GAITS):
+        print(
+            f"  {str(np.round(x, 2).tolist()):>18s} {a[:, g].mean():9.2f} {b[:, g].mean():9.2f} "
+            f"{diff[g]:+7.2f} {se[g]:6.2f} {ratio[g]:6.2f}"
+        )
+    return float(ratio.max())
+
+
+def amplitudes(params, seeds: int, gaits: int = 50) -> None:
+    """The paper's Fig. 3C: the vertical amplitude of the 4 top strut ends over random gaits
+    (its 50), soft and rigid, and the rigid replica's speed at the calibration gaits."""
+    rng = np.random.default_rng(7)
+    xs = rng.uniform(0.0, 1.0, (gaits, 3))
+    amp = {}
+    for variant in ("intact", "rigid"):
+        robot = SimRobot(variant, params, seed=5000)
+        amp[variant] = float(
+            np.median([robot.trial(x, i).marker_z_amplitude_cm for i, x in enumerate(xs)])
+        )
+    soft, rigid = amp["intact"], amp["rigid"]
+    report(
+        f"strut-end amplitude soft, {gaits} random gaits (cm)",
+        f"{soft:.2f}",
+        "1.15-4.6",
+        "2.3",
+        1.15 <= soft <= 4.6,
+    )
+    report("  rigid (cm)", f"{rigid:.2f}", "0.50-2.0", "0.99", 0.495 <= rigid <= 1.98)
+    ratio = soft / max(rigid, 1e-9)
+    report("  ratio soft / rigid", f"{ratio:.1f}", "1.5-3.5", "2.3", 1.5 <= ratio <= 3.5)
+
+
+def rods(params, stiffnesses: list[float], gaits: int = 20) -> None:
+    """The rigid replica's strut-end amplitude and speed against its rods' stiffness (the
+    paper's rods are carbon: far stiffer than the step can integrate), at the model's step and
+    at a fifth of it: how much of the replica's vibration the chosen stiffness decides."""
+    rng = np.random.default_rng(11)
+    xs = rng.uniform(0.0, 1.0, (gaits, 3))
+    print(f"rigid replica against its rods' stiffness ({gaits} random gaits, medians)")
+    print(f"  {'N/m':>8s} {'step ms':>8s} {'amplitude cm':>13s} {'speed cm/s':>11s}")
+    for k in stiffnesses:
+        for step in (params.timestep, params.timestep / 5):
+            p = params.with_(rod_stiffness=k, timestep=step)
+            try:
+                robot = SimRobot("rigid", p, seed=6000)
+                rs = [robot.trial(x, i) for i, x in enumerate(xs)]
+            except Exception as e:  # a step too coarse for the rods: MuJoCo diverges
+                print(f"  {k:8.0f} {step * 1e3:8.3g}   diverges ({type(e).__name__})")
+                continue
+            amp = np.median([r.marker_z_amplitude_cm for r in rs])
+            speed = np.median([r.result.speed_cm_s for r in rs])
+            print(f"  {k:8.0f} {step * 1e3:8.3g} {amp:13.2f} {speed:11.2f}", flush=True)
 
 
 def story(directory: Path) -> None:
@@ -234,8 +300,13 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--physics", action="store_true", help="only the physical targets")
     ap.add_argument("--story", action="store_true", help="only the story (of --campaign)")
-    ap.add_argument("--model", default="v2")
-    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument(
+        "--rods",
+        type=lambda v: [float(x) for x in v.split(",")],
+        help="only the rigid replica against these rod stiffnesses (N/m, comma-separated)",
+    )
+    ap.add_argument("--model", default=DEFAULT_MODEL, choices=MODELS)
+    ap.add_argument("--seeds", type=int, default=8, help="noise seeds per gait (default 8)")
     ap.add_argument(
         "--campaign", type=Path, help="a finished paper campaign to read the story from"
     )
@@ -247,6 +318,9 @@ def main() -> int:
     )
     args = ap.parse_args()
     print(f"model {args.model}")
+    if args.rods:
+        rods(default_params(args.model), args.rods)
+        return 0
     if not args.story:
         physics(args.model, args.seeds)
     if not args.physics:
