@@ -450,3 +450,64 @@ def test_the_poor_corner_landscapes_are_what_they_say():
         assert max(f(c) for c in corner_points(3)) <= 2.0
         X = np.random.default_rng(seed).uniform(size=(4000, 3))
         assert max(f(x) for x in X) > 6.0
+
+
+def test_the_low_tail_is_compressed_and_the_top_left_as_it_is():
+    from tensegrity.learn.optimizer import compress_low_tail
+
+    y = np.array([-308.1, -308.1, -45.0, -20.0, -12.5, -7.0, -3.2, -1.1, -0.9, -0.4])
+    w = compress_low_tail(y)
+    q25, q75 = np.percentile(y, [25, 75])
+    np.testing.assert_array_equal(w[y >= q25], y[y >= q25])  # the top three quarters untouched
+    assert np.all(np.diff(w[np.argsort(y)]) >= 0)  # the order kept
+    assert -150.0 < w.min() < w[2] < y.max()  # -308 brought near the others
+    # slope 1 at the quartile: values just below it barely move
+    near = compress_low_tail(np.r_[y, q25 - 1e-6 * (q75 - q25)])[-1]
+    assert near == pytest.approx(q25 - 1e-6 * (q75 - q25), rel=1e-9)
+    # few values, all alike, a zero spread, huge values: finite, and untouched where nothing
+    # lies below the quartile
+    for same in (np.array([1.0, 2.0, 3.0]), np.full(6, 4.0), np.array([5.0] * 6 + [1e300])):
+        np.testing.assert_array_equal(compress_low_tail(same), same)
+    zero_iqr = compress_low_tail(np.array([2.0] * 8 + [-1e6]))
+    assert np.all(np.isfinite(zero_iqr)) and zero_iqr[-1] < 2.0
+    huge = compress_low_tail(np.array([-3e306, -1e306, 0.0, 1e306, 3e306]))
+    assert np.all(np.isfinite(huge)) and huge[0] < huge[1] < 0.0
+
+
+def test_modern_models_the_warped_values_and_the_paper_profiles_the_raw_ones():
+    from tensegrity.learn.optimizer import compress_low_tail
+
+    f = get_function("branin").fn
+    X = np.random.default_rng(1).uniform(size=(12, 3))
+    X[3], X[4] = [0.0, 0.0, 0.0], [0.0, 0.0, 1.0]  # Branin's worst corner, twice
+    for profile, warped in (("modern", True), ("paper", False), ("authors-2018", False)):
+        opt = make_optimizer("bo", get_profile(profile), 0)
+        for x in X:
+            opt.tell(x, float(f(x[None])[0]))
+        y = opt.y * get_profile(profile).y_scale
+        np.testing.assert_array_equal(opt.model().y, compress_low_tail(y) if warped else y)
+
+
+def test_two_terrible_trials_do_not_blur_the_top_of_the_model():
+    # Branin's corner (0, 0) is 300 below its optimum: told among the first trials, it set the
+    # model's variance and noise floor, and BO then ended at a median -0.79 instead of -0.47
+    f = get_function("branin").fn
+    ends = []
+    for seed in range(6):
+        opt = make_optimizer("bo", get_profile("modern"), seed)
+        for i in range(30):
+            x = np.array([0.0, 0.0, float(i == 4)]) if i in (3, 4) else opt.ask()
+            opt.tell(x, float(f(x[None])[0]))
+        ends.append(opt.y.max())
+    assert np.median(ends) > -0.5  # the optimum: -0.398
+
+
+def test_an_exact_function_s_best_gait_is_not_measured_again_and_again():
+    # a wrong map dropped, the model confident and its noise at the floor: the best gait of a
+    # noise-free function came back 17 times in 30; re-measuring an exact value teaches nothing
+    wrong = map_of(lambda X: -corners(X)).mean(get_profile("modern"))
+    opt = learn("bo-prior", "modern", corners, n=30, prior_mean=wrong)
+    from collections import Counter
+
+    counts = Counter(tuple(np.round(x, 6)) for x in opt.X)
+    assert max(counts.values()) <= 2 and opt.y.max() > 9.9  # and a good corner found

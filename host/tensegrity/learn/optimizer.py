@@ -235,7 +235,8 @@ class BayesOpt(_AskTell):
         (1 unless the values are beyond SAFE_MAGNITUDE: see data_scale)."""
         p = self.profile
         X = self.X
-        y = self.y * p.y_scale
+        raw = self.y * p.y_scale
+        y = compress_low_tail(raw) if p.warp_low_tail else raw
         scale = data_scale(y)
         self.model_scale = scale
         if scale != 1.0:
@@ -255,12 +256,12 @@ class BayesOpt(_AskTell):
             key = (s, scale, prior)
             if key not in self._fits:
                 # a pure function of the first s observations: a resumed run fits the same
-                m = self.mean_function(y[:s])
+                # (the warp too is that of the first s)
+                ys = (compress_low_tail(raw[:s]) if p.warp_low_tail else raw[:s]) / scale
+                m = self.mean_function(ys)
                 if scale != 1.0 and prior:
                     m = WeightedMean(m, 1.0 / scale)
-                self._fits = {
-                    key: fit_hyperparameters(X[:s], y[:s], m, p.jitter, weighted, p.kernel)
-                }
+                self._fits = {key: fit_hyperparameters(X[:s], ys, m, p.jitter, weighted, p.kernel)}
             fitted = self._fits[key]
             if fitted is None:
                 self.failed_fits += 1
@@ -327,8 +328,11 @@ class BayesOpt(_AskTell):
             return x
         gp = acquisition.gp
         # a model whose signal is no larger than its noise has found no structure: nothing
-        # says a re-measurement is worth more, so something new is tried
+        # says a re-measurement is worth more, so something new is tried; nor is one worth
+        # anything where the measurements are all but exact (a test function, noise fitted at
+        # its floor): the value is known, and repeating it teaches nothing
         structure = gp.kernel.variance > 10.0 * (gp.noise_var + gp.jitter)
+        noisy = gp.noise_var > REPEAT_NOISE * gp.kernel.variance
         from scipy.stats import qmc
 
         candidates = qmc.Sobol(self.dim, scramble=True, seed=rng).random(REPEAT_CANDIDATES)
@@ -338,7 +342,7 @@ class BayesOpt(_AskTell):
             return x
         values = acquisition.value(candidates)
         i = int(np.argmax(values))
-        if not structure or values[i] >= float(acquisition.value(x[None])[0]):
+        if not structure or not noisy or values[i] >= float(acquisition.value(x[None])[0]):
             return candidates[i]
         return x
 
@@ -350,10 +354,41 @@ CLAIM_WEIGHT = 0.5
 #: a suggestion this close (max-norm) to a tried gait is a repeat; untried candidates screened
 REPEAT_DISTANCE = 1e-3
 REPEAT_CANDIDATES = 512
+#: noise variance over the kernel's below which measurements count as exact (1% in sd)
+REPEAT_NOISE = 1e-4
 _REPEAT_RULE = True
 
 #: |y| in model units beyond which the model works on y / 2**k (see data_scale)
 SAFE_MAGNITUDE = 1e3
+
+
+def compress_low_tail(y: np.ndarray) -> np.ndarray:
+    """The observations the model sees (profiles with warp_low_tail): those at or above the
+    lower quartile as they are, those below it on a log scale, q - s log(1 + (q - y) / s), with
+    q the lower quartile and s the interquartile range (or a thousandth of the range where
+    that is 0).
+
+    A maximiser needs the model right where the values are high. A stationary GP fitted to
+    data with a few very poor values (a corner of a test function 300 below its optimum, a
+    gait that stalls the robot) takes its variance and its noise floor from them, and then
+    cannot resolve differences near the top: Branin with two such corners among the first ten
+    trials ended at a median -0.79 instead of -0.47 (the optimum is -0.398; with the warp,
+    -0.40 and -0.42). The map is monotone, continuous with slope 1 at the quartile, and leaves
+    the top three quarters untouched, so the ranking of gaits and the model's estimate of the
+    good ones keep their meaning; it is a fixed form of the warped GPs of Snelson, Rasmussen
+    and Ghahramani (NIPS 2004)."""
+    if len(y) < 4:
+        return y
+    q25, q75 = np.percentile(y, [25.0, 75.0])
+    m, s = float(q25), float(q75 - q25)
+    if not s > 0:
+        s = float(np.max(y) - np.min(y)) * 1e-3
+        if not s > 0:
+            return y  # every value alike: nothing below the median
+    out = np.array(y, dtype=float)
+    low = out < m
+    out[low] = m - s * np.log1p((m - out[low]) / s)
+    return out
 
 
 def data_scale(y_model: np.ndarray) -> float:

@@ -57,6 +57,9 @@ class Profile:
     kernel: str = "se"
     #: with the corner prior, try each corner once after the random initial trials
     corners_first: bool = False
+    #: model the observations below their lower quartile on a log scale (compress_low_tail):
+    #: a few very poor trials then cannot set the model's scale for the good ones
+    warp_low_tail: bool = False
     jitter: float = 1e-8
     notes: tuple[str, ...] = field(default_factory=tuple)
 
@@ -150,12 +153,14 @@ MODERN = Profile(
     fit_prior_weight=True,
     kernel="matern52",
     corners_first=True,
+    warp_low_tail=True,
     notes=(
         "one length per motor, kernel variance and noise fitted by marginal likelihood",
         "the prior's weight and offset fitted with them (a prior that is wrong fades to 0)",
         "kappa = 1 in units of the fitted sigma, so it does not depend on the speed's scale",
         "Matern 5/2 kernel; 3 random trials, then each corner once, when the prior is used",
         "without prior the constant mean is the mean of the observations",
+        "values below the lower quartile on a log scale: poor trials do not blur the good",
     ),
 )
 
