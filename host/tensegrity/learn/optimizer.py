@@ -384,7 +384,7 @@ def compress_low_tail(y: np.ndarray) -> np.ndarray:
     if not s > 0:
         s = float(np.max(y) - np.min(y)) * 1e-3
         if not s > 0:
-            return y  # every value alike: nothing below the median
+            return y  # every value alike: nothing below the quartile
     out = np.array(y, dtype=float)
     low = out < m
     out[low] = m - s * np.log1p((m - out[low]) / s)

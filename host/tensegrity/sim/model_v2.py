@@ -108,6 +108,8 @@ class SimParamsV2:
     #: the variants whose struts' capsules are tested against each other when the feet touch
     #: the floor only (v3)
     struts_meet = VARIANTS
+    #: the rigid replica as six struts held by rods (v3), or one body (v2)
+    rigid_frame = False
 
     @property
     def eccentric_mass_kg(self) -> float:
@@ -144,7 +146,6 @@ def build_mjcf_v2(
 
     Model v3's parameters (model_v3.SimParamsV3) build here too: its rigid replica is a frame
     of struts and rods (`rod_tendons`) where v2's is one body."""
-    frame = getattr(p, "rigid_frame", False)
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; allowed: {', '.join(VARIANTS)}")
     L = p.strut_length
@@ -163,19 +164,12 @@ def build_mjcf_v2(
     def strut_xml(k: int, pose: np.ndarray | None) -> str:
         if pose is None:
             a, b = ends[2 * k], ends[2 * k + 1]
-            centre = (a + b) / 2 + np.array([0, 0, lift])
-            quat = quat_z_to(b - a)
-            lines = [
-                f'<body name="strut{k}" pos="{fmt(centre)}" quat="{fmt(quat)}">',
-                f'<freejoint name="free{k}"/>',
-            ]
-        elif frame:
-            lines = [
-                f'<body name="strut{k}" pos="{fmt(pose[:3])}" quat="{fmt(pose[3:])}">',
-                f'<freejoint name="free{k}"/>',
-            ]
+            centre, quat = (a + b) / 2 + np.array([0, 0, lift]), quat_z_to(b - a)
         else:
-            lines = [f'<body name="strut{k}" pos="{fmt(pose[:3])}" quat="{fmt(pose[3:])}">']
+            centre, quat = pose[:3], pose[3:]
+        lines = [f'<body name="strut{k}" pos="{fmt(centre)}" quat="{fmt(quat)}">']
+        if pose is None or p.rigid_frame:  # v2's replica: the struts inside one free body
+            lines.append(f'<freejoint name="free{k}"/>')
         # v2: every geom of a strut touches the floor and the other struts. v3: the feet
         # touch the floor only; the capsules (which cover the strut ends) the floor, and each
         # other in the variants whose struts can meet (contype 1 meets the floor's
@@ -226,7 +220,7 @@ def build_mjcf_v2(
                 "the rigid replica is built in the soft robot's loaded shape: "
                 "give rigid_poses (loaded_poses of the intact robot)"
             )
-        if frame:
+        if p.rigid_frame:
             bodies += [strut_xml(k, rigid_poses[k]) for k in range(6)]
             tendons += rod_tendons(p, rigid_poses)
         else:
