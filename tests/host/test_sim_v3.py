@@ -122,3 +122,23 @@ def test_stepping_without_the_sensors_reads_as_stepping_with_them():
     for a, b in zip(fast.imu(), plain.imu(), strict=True):
         np.testing.assert_array_equal(a, b)
     assert np.linalg.norm(plain.imu()[0]) > 1.0  # a real reading, not zeros
+
+
+def test_a_trial_reads_the_markers_at_the_motion_capture_rate(monkeypatch):
+    import tensegrity.sim.robot as robot_module
+
+    x = np.array([0.3, 0.8, 0.6])
+    mocap = SimRobot("intact", seed=4)
+    steps = mocap._steps_per_sample
+    assert mocap._frame_ends[-1] == steps and len(mocap._frame_ends) == 24  # 240 Hz at 10 Hz
+    assert np.all(np.diff([0, *mocap._frame_ends]) >= 1)
+    fast = mocap.trial(x, 2)
+    monkeypatch.setattr(robot_module, "MOCAP_RATE_HZ", robot_module.YAW_RATE_HZ)
+    yaw_rate = SimRobot("intact", seed=4)
+    assert yaw_rate._frame_ends == [steps]
+    slow = yaw_rate.trial(x, 2)
+    # the same trial, read more often: the peaks the 10-Hz samples fall between
+    assert fast.result == slow.result
+    np.testing.assert_array_equal(fast.yaw_rad, slow.yaw_rad)
+    assert fast.marker_z_amplitude_cm > 1.03 * slow.marker_z_amplitude_cm
+

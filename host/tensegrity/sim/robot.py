@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import TensegrityError
 from ..robots import check_speeds
 from ..trial import (
     TRIAL_S,
@@ -57,6 +58,11 @@ def loaded_poses(params) -> np.ndarray:
 
 SETTLE_S = 1.5
 RESETTLE_S = 0.3
+#: the frame rate the markers' heights are read at during a trial: the paper's motion capture,
+#: OptiTrack Prime 13 cameras, captures at up to 240 frames/s (NaturalPoint's specification; the
+#: paper does not give the rate it used). Read at the yaw check's 10 Hz instead, the amplitude
+#: misses most of the peaks: a fifth of it for the soft robot and a third for the replica.
+MOCAP_RATE_HZ = 240.0
 
 
 def _quat_mul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -72,12 +78,17 @@ def _quat_mul(q: np.ndarray, r: np.ndarray) -> np.ndarray:
     )
 
 
+class SimDiverged(TensegrityError):
+    """The simulation became unstable (MuJoCo reset it): the parameters need a smaller step."""
+
+
 @dataclass(frozen=True)
 class SimTrialResult:
     result: TrialResult
     yaw_rad: np.ndarray  # yaw at each 10-Hz sample
     #: the paper's "maximum amplitude of the markers": of the 4 strut ends highest at the start
-    #: (where markers sit on the robot), the largest (max - min) height during the trial
+    #: (where markers sit on the robot), the largest (max - min) height during the trial, read
+    #: at the motion capture's frame rate (MOCAP_RATE_HZ)
     marker_z_amplitude_cm: float
 
 
@@ -124,9 +135,24 @@ class SimRobot:
             if self.model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
         ]
         self._steps_per_sample = max(1, round(1.0 / YAW_RATE_HZ / self.params.timestep))
+        # where in each yaw sample's steps the markers are read as the motion capture would
+        frames = max(1, min(self._steps_per_sample, round(MOCAP_RATE_HZ / YAW_RATE_HZ)))
+        self._frame_ends = [
+            round(k * self._steps_per_sample / frames) for k in range(1, frames + 1)
+        ]
         mujoco.mj_resetData(self.model, self.data)
         self._step(SETTLE_S)
+        self._check_stable("settling")
         self._settled_qpos = self.data.qpos.copy()
+
+    def _check_stable(self, what: str) -> None:
+        """Raise SimDiverged if MuJoCo has reset an unstable simulation since the last reset
+        (its own reset zeroes the count, so a placement starts it afresh)."""
+        if self.data.warning[self._mj.mjtWarning.mjWARN_BADQACC].number:
+            raise SimDiverged(
+                f"the {self.variant} robot's simulation diverged in {what} at a "
+                f"{self.params.timestep * 1000:g}-ms step: these parameters need a smaller one"
+            )
 
     # stepping
     def _step(self, seconds: float) -> None:
@@ -219,16 +245,22 @@ class SimRobot:
         t0 = self.data.time
         step = 0
         for _ in range(n_samples):
-            step = self._advance(self._steps_per_sample, step, kick_steps, target)
+            done = 0
+            for end in self._frame_ends:
+                last = end == self._frame_ends[-1]
+                step = self._advance(end - done, step, kick_steps, target, sensors=last)
+                done = end
+                z = self.data.site_xpos[self._sites, 2]
+                np.minimum(zmin, z, out=zmin)
+                np.maximum(zmax, z, out=zmax)
             now = self.markers()
-            np.minimum(zmin, now[:, 2], out=zmin)
-            np.maximum(zmax, now[:, 2], out=zmax)
             yaw = planar_yaw(start, now)
             yaws.append(yaw)
             if rule.update(yaw):
                 stopped = True
                 break
         self.stop()
+        self._check_stable(f"a trial of gait {x.tolist()}")
         elapsed = min(self.data.time - t0, duration_s)
         result = result_from_positions(
             start[:, :2].mean(0) * 100.0,
@@ -241,20 +273,22 @@ class SimRobot:
         amplitude = float((zmax - zmin)[markers].max()) * 100.0
         return SimTrialResult(result, np.array(yaws), amplitude)
 
-    def _advance(self, n: int, step: int, kick_steps: int, target: np.ndarray) -> int:
+    def _advance(
+        self, n: int, step: int, kick_steps: int, target: np.ndarray, sensors: bool = True
+    ) -> int:
         """n steps on from `step` steps into a gait, ending its kick-start where it ends.
 
-        All but the last step skip the sensors, which no trial reads between its samples (a
-        quarter of a step's cost: the accelerometer needs the constraint forces propagated
-        through the bodies): the trajectory, the markers and the readings after it are those
-        of stepping with the sensors on."""
+        All steps skip the sensors but the last when `sensors`: no trial reads them between
+        its yaw samples (a quarter of a step's cost: the accelerometer needs the constraint
+        forces propagated through the bodies), and the trajectory, the markers and the
+        readings after it are those of stepping with the sensors on."""
         if step < kick_steps <= step + n:
             first = kick_steps - step
-            self._steps(first, last=first == n)
+            self._steps(first, last=sensors and first == n)
             self.data.ctrl[:3] = target
-            self._steps(n - first, last=True)
+            self._steps(n - first, last=sensors)
         else:
-            self._steps(n, last=True)
+            self._steps(n, last=sensors)
         return step + n
 
     def _steps(self, n: int, last: bool) -> None:
