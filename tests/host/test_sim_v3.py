@@ -142,3 +142,36 @@ def test_a_trial_reads_the_markers_at_the_motion_capture_rate(monkeypatch):
     np.testing.assert_array_equal(fast.yaw_rad, slow.yaw_rad)
     assert fast.marker_z_amplitude_cm > 1.03 * slow.marker_z_amplitude_cm
 
+
+def test_a_diverging_simulation_is_an_error_and_a_calibration_candidate_scored_out():
+    from tensegrity.sim.calibrate import DIVERGED_LOSS, figures, loss, within_limits
+    from tensegrity.sim.robot import SimDiverged
+
+    # rods of 1 MN/m (a real carbon rod's order) are far too stiff for the 0.25-ms step
+    stiff = default_params("v3").with_(rod_stiffness=1e6)
+    with pytest.raises(SimDiverged, match=r"rigid robot's simulation diverged .* 0.25-ms step"):
+        SimRobot("rigid", stiff, seed=1)
+    fig = figures(stiff, 1, gaits=np.array([[0.0, 1.0, 0.0]]))
+    assert loss(fig, "v3") == DIVERGED_LOSS and not within_limits(fig)
+
+
+def test_v3_calibration_holds_each_amplitude_within_twice_the_papers():
+    from tensegrity.sim.calibrate import FREE_BY_MODEL, loss, loss_v2
+
+    assert {"contact_dampratio", "rod_stiffness"} <= {f[0] for f in FREE_BY_MODEL["v3"]}
+    fig = {
+        "intact_best_cm_s": 12.0,
+        "rigid_ratio": 0.6,
+        "damaged_ratio": 0.55,
+        "yaw_stop_fraction": 0.2,
+        "soft_amplitude_cm": 2.3,
+        "rigid_amplitude_cm": 0.99,
+        "sag_fraction": 0.03,
+        "damaged_height_ratio": 0.8,
+        "peak_force_n": 2.5,
+    }
+    inside = dict(fig, soft_amplitude_cm=1.2, rigid_amplitude_cm=0.52)
+    assert loss(inside, "v3") == pytest.approx(loss_v2(inside))
+    for key, value in (("soft_amplitude_cm", 0.6), ("rigid_amplitude_cm", 0.2)):
+        outside = dict(fig, **{key: value})
+        assert loss(outside, "v3") > loss_v2(outside) + 0.2

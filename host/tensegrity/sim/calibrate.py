@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import TensegrityError
 from .model import SimParams
-from .robot import SimRobot
+from .robot import SimDiverged, SimRobot
 
 #: (name, low, high): searched in log space. Model v1's, as its calibration ran.
 FREE = (
@@ -47,7 +47,14 @@ FREE_V2 = (
     ("spring_damping", 0.005, 0.2),  # N s/m
     ("torsional_friction", 0.0001, 0.002),
 )
-FREE_BY_MODEL = {"v1": FREE, "v2": FREE_V2, "v3": FREE_V2}
+#: model v3's: v2's, and what v3 adds: how much the contact bounces (from 0.5, the least that
+#: converges in the step, to critical damping) and the stiffness of the replica's rods (up to
+#: what a 0.25-ms step resolves; docs/simulation.md)
+FREE_V3 = FREE_V2 + (
+    ("contact_dampratio", 0.5, 1.0),
+    ("rod_stiffness", 2000.0, 20000.0),
+)
+FREE_BY_MODEL = {"v1": FREE, "v2": FREE_V2, "v3": FREE_V3}
 MAX_FORCE_N = 3.0
 MAX_SAG = 0.05
 MIN_DAMAGED_HEIGHT = 0.75
@@ -88,22 +95,39 @@ def figures(
 ) -> dict[str, float]:
     """The calibration figures of one parameter set (each gait run once per seed).
 
-    Calibration scores seeds 1000, 1001...; validate on others (seed_base=2000).
+    Calibration scores seeds 1000, 1001...; validate on others (seed_base=2000). Model v3's
+    amplitudes are over AMPLITUDE_GAITS random gaits a seed (the paper's measure), v1's and
+    v2's over `gaits`.
     """
     out: dict[str, float] = {}
+    random_amplitude = getattr(params, "model", "v1") == "v3"
     best = {}
     yaw_stops = []
     for variant in ("intact", "rigid", "damaged"):
         speeds = np.zeros((seeds, len(gaits)))
         amps = []
         for s in range(seeds):
-            robot = SimRobot(variant, params, seed=seed_base + s)
-            for g, x in enumerate(gaits):
-                r = robot.trial(x, g)
+            try:
+                robot = SimRobot(variant, params, seed=seed_base + s)
+                trials = [robot.trial(x, g) for g, x in enumerate(gaits)]
+            except SimDiverged:
+                return {"diverged": 1.0}
+            for g, r in enumerate(trials):
                 speeds[s, g] = r.result.speed_cm_s
-                amps.append(r.marker_z_amplitude_cm)
+                if not random_amplitude:
+                    amps.append(r.marker_z_amplitude_cm)
                 if variant == "intact":
                     yaw_stops.append(r.result.stopped_on_yaw)
+            if random_amplitude and variant != "damaged":
+                # the paper's measure: random gaits, not the fast ones (a third of the amplitude)
+                xs = np.random.default_rng([seed_base + s, 7]).uniform(0, 1, (AMPLITUDE_GAITS, 3))
+                try:
+                    amps += [
+                        robot.trial(x, len(gaits) + i).marker_z_amplitude_cm
+                        for i, x in enumerate(xs)
+                    ]
+                except SimDiverged:
+                    return {"diverged": 1.0}
         # the best gait on average over seeds: what learning would settle on
         best[variant] = float(speeds.mean(0).max())
         if variant != "damaged":
@@ -115,7 +139,10 @@ def figures(
     out["damaged_ratio"] = best["damaged"] / max(best["intact"], 1e-6)
     out["yaw_stop_fraction"] = float(np.mean(yaw_stops))
     if getattr(params, "model", "v1") != "v1":
-        out.update(statics(params, springs_removed=(0, 7, 15)))
+        try:
+            out.update(statics(params, springs_removed=(0, 7, 15)))
+        except SimDiverged:
+            return {"diverged": 1.0}
         out["peak_force_n"] = params.peak_force_n
     return out
 
@@ -159,7 +186,21 @@ TARGETS_V2 = {
 }
 
 
-def loss(fig: dict[str, float]) -> float:
+#: model v3 is also held to the paper's absolute amplitudes, each within this factor
+AMPLITUDE_FACTOR = 2.0
+#: model v3's amplitudes are measured as the paper's were, over random gaits: this many a seed
+AMPLITUDE_GAITS = 4
+#: the loss of a candidate whose simulation diverged
+DIVERGED_LOSS = 1e3
+
+
+def loss(fig: dict[str, float], model: str | None = None) -> float:
+    """The candidate's distance from the targets; `model` picks v3's loss (v1's and v2's are
+    told apart by their figures)."""
+    if fig.get("diverged"):
+        return DIVERGED_LOSS
+    if model == "v3":
+        return loss_v3(fig)
     if "sag_fraction" in fig:
         return loss_v2(fig)
     total = 0.0
@@ -188,8 +229,25 @@ def loss_v2(fig: dict[str, float]) -> float:
     return total
 
 
+def loss_v3(fig: dict[str, float]) -> float:
+    """Model v2's loss, a penalty on each amplitude beyond AMPLITUDE_FACTOR of the paper's (none
+    inside it), and the physical limits ten times as firm: a search that leans on them wastes
+    its candidates, which validation throws away."""
+    total = loss_v2(fig)
+    total += 1000.0 * max(0.0, fig["sag_fraction"] - MAX_SAG) ** 2
+    total += 100.0 * max(0.0, MIN_DAMAGED_HEIGHT - fig["damaged_height_ratio"]) ** 2
+    total += 40.0 * max(0.0, math.log(fig["peak_force_n"] / MAX_FORCE_N)) ** 2
+    band = math.log(AMPLITUDE_FACTOR)
+    for key, paper in (("soft_amplitude_cm", 2.3), ("rigid_amplitude_cm", 0.99)):
+        off = abs(math.log(max(fig[key], 1e-6) / paper))
+        total += max(0.0, off - band) ** 2
+    return total
+
+
 def within_limits(fig: dict[str, float]) -> bool:
     """Whether a candidate's figures keep model v2's physical limits (v1's have none)."""
+    if fig.get("diverged"):
+        return False
     if "sag_fraction" not in fig:
         return True
     return (
@@ -270,7 +328,7 @@ def calibrate(
                 score = Score(float(logged["loss"]), dict(logged["figures"]), params)
             else:
                 fig = figures(p, seeds, gaits)
-                score = Score(loss(fig), fig, params)
+                score = Score(loss(fig, model), fig, params)
             losses.append(score.loss)
             if best is None or score.loss < best.loss:
                 best = score
@@ -370,6 +428,12 @@ def validate(
     out = []
     for d in lines[:best]:
         p = default_params(d.get("model", "v1")).with_(**d["params"])
-        out.append((d["loss"], loss(figures(p, seeds, gaits, seed_base)), d["params"]))
+        out.append(
+            (
+                d["loss"],
+                loss(figures(p, seeds, gaits, seed_base), getattr(p, "model", "v1")),
+                d["params"],
+            )
+        )
     out.sort(key=lambda t: t[1])
     return out
