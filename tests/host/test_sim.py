@@ -194,6 +194,13 @@ def test_calibration_runs_exactly_its_budget_and_continues_from_its_journal(tmp_
     assert best == whole
     with pytest.raises(Exception, match="scored on 1 seeds, not 2"):
         calibrate_to_file(path, 4, 2, gaits=gaits)
+    # another search seed: another search, journaled as such, that cannot continue this one
+    other = tmp_path / "other.jsonl"
+    calibrate_to_file(other, 2, 1, gaits=gaits, search_seed=1)
+    first = [json.loads(x.read_text().splitlines()[0]) for x in (path, other)]
+    assert first[1]["search_seed"] == 1 and first[0]["params"] != first[1]["params"]
+    with pytest.raises(Exception, match="not the one this search asks for"):
+        calibrate_to_file(other, 3, 1, gaits=gaits)
 
 
 def test_model_v2_defaults_are_a_journaled_candidate_within_the_physical_limits():

@@ -6,7 +6,15 @@ import argparse
 from pathlib import Path
 
 from .. import TensegrityError
-from .args import Parser, int_at_least, path_arg, seconds_at_most, seed_number, unit_float
+from .args import (
+    SEED_MAX,
+    Parser,
+    int_at_least,
+    path_arg,
+    seconds_at_most,
+    seed_number,
+    unit_float,
+)
 from .output import say
 from .signals import sigint_deferred
 
@@ -157,6 +165,12 @@ def add_parser(sub) -> None:
         help="every candidate's figures, one JSON line each (default calibration.jsonl)",
     )
     calib.add_argument(
+        "--search-seed",
+        type=int_at_least(0, "--search-seed", SEED_MAX),
+        default=0,
+        help="CMA-ES's seed: searches with other seeds start alike and part (default 0)",
+    )
+    calib.add_argument(
         "--resume",
         action="store_true",
         help="continue the search journaled in --out (same model and seeds)",
@@ -199,7 +213,13 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             "a new one starts there"
         )
     best = calibrate_to_file(
-        args.out, args.evaluations, args.seeds, on_score=log, model=args.model, resume=args.resume
+        args.out,
+        args.evaluations,
+        args.seeds,
+        on_score=log,
+        model=args.model,
+        resume=args.resume,
+        search_seed=args.search_seed,
     )
     print(f"best on the training seeds: loss {best.loss:.3f}")
     print("  parameters: " + ", ".join(f"{k}={v:.4g}" for k, v in best.params.items()))

@@ -353,6 +353,7 @@ def calibrate_to_file(
     gaits: np.ndarray = GAITS,
     model: str = "v3",
     resume: bool = True,
+    search_seed: int = 0,
 ) -> Score:
     """calibrate(), journaled one JSON line per candidate in `path`; with `resume`, an existing
     file is read back and continued (its seeds and model must match)."""
@@ -398,6 +399,7 @@ def calibrate_to_file(
                             "params": score.params,
                             "seeds": seeds,
                             "model": model,
+                            "search_seed": search_seed,
                             "t_s": round(time.monotonic() - t0, 3),
                         }
                     )
@@ -407,7 +409,15 @@ def calibrate_to_file(
             if on_score is not None:
                 on_score(score, replayed)
 
-        return calibrate(evaluations, seeds, on_score=log, done=done, gaits=gaits, model=model)
+        return calibrate(
+            evaluations,
+            seeds,
+            seed=search_seed,
+            on_score=log,
+            done=done,
+            gaits=gaits,
+            model=model,
+        )
 
 
 def validate(
