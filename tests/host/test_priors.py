@@ -12,6 +12,7 @@ from tensegrity.learn.functions import corners, get_function, hartmann3, poor_co
 from tensegrity.learn.gp import Matern52
 from tensegrity.learn.means import ConstantMean, corner_points, corner_prior
 from tensegrity.learn.priors import PriorData, PriorError, load_map, save_map
+from tensegrity.sim.models import DEFAULT_MODEL
 
 
 def learn(algorithm, profile, fn, n=30, seed=0, **kw):
@@ -330,7 +331,7 @@ def test_sim_map_writes_a_map_learn_can_use_and_refuses_bad_output(tmp_path):
     )
     assert p.returncode == 0, p.stderr
     data = load_map(out)
-    assert data.source == "sim:damaged@v3" and len(data.speeds) == 8 + 1 + 2
+    assert data.source == f"sim:damaged@{DEFAULT_MODEL}" and len(data.speeds) == 8 + 1 + 2
     assert np.all(data.speeds >= 0) and data.speeds.max() > 0.5 and data.noise_cm_s > 0
     np.testing.assert_array_equal(data.X[:8].sum(1) % 1, 0)  # the corners come first
     assert "wrote" in p.stdout and "seed-to-seed spread" in p.stdout
@@ -353,7 +354,7 @@ def test_a_simulated_map_is_made_once_per_model_and_cached(tmp_path, monkeypatch
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     first = priors.simulated_map("sim:rigid", points=1, seeds=1)
     cached = list((tmp_path / "tensegrity" / "maps").iterdir())
-    assert len(cached) == 1 and cached[0].name.startswith("rigid-v3-")
+    assert len(cached) == 1 and cached[0].name.startswith(f"rigid-{DEFAULT_MODEL}-")
     calls = []
     monkeypatch.setattr(priors, "save_map", lambda *a: calls.append(a))
     again = priors.simulated_map("sim:rigid", points=1, seeds=1)

@@ -143,9 +143,13 @@ def test_a_trial_reads_the_markers_at_the_motion_capture_rate(monkeypatch):
     assert fast.marker_z_amplitude_cm > 1.03 * slow.marker_z_amplitude_cm
 
 
-def test_a_diverging_simulation_is_an_error_and_a_calibration_candidate_scored_out():
+def test_a_diverging_simulation_is_an_error_and_a_calibration_candidate_scored_out(
+    tmp_path, monkeypatch
+):
     from tensegrity.sim.calibrate import DIVERGED_LOSS, figures, loss, within_limits
     from tensegrity.sim.robot import SimDiverged
+
+    monkeypatch.chdir(tmp_path)  # where MuJoCo writes its MUJOCO_LOG.TXT of the warnings
 
     # rods of 1 MN/m (a real carbon rod's order) are far too stiff for the 0.25-ms step
     stiff = default_params("v3").with_(rod_stiffness=1e6)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from .. import TensegrityError
+from ..sim.models import DEFAULT_MODEL, MODELS
 from .args import (
     SEED_MAX,
     Parser,
@@ -99,7 +100,7 @@ def add_parser(sub) -> None:
     )
     sb.add_argument(
         "--model",
-        choices=["v1", "v2", "v3"],
+        choices=MODELS,
         default=None,
         help="the simulator model (default: the current default)",
     )
@@ -154,9 +155,9 @@ def add_parser(sub) -> None:
     )
     calib.add_argument(
         "--model",
-        choices=("v1", "v2", "v3"),
-        default="v3",
-        help="the simulator model whose free parameters are fitted (default v3)",
+        choices=MODELS,
+        default=DEFAULT_MODEL,
+        help=f"the simulator model whose free parameters are fitted (default {DEFAULT_MODEL})",
     )
     calib.add_argument(
         "--out",

@@ -22,6 +22,7 @@ import numpy as np
 
 from .. import TensegrityError
 from .model import SimParams
+from .models import DEFAULT_MODEL
 from .robot import SimDiverged, SimRobot
 
 #: (name, low, high): searched in log space. Model v1's, as its calibration ran.
@@ -100,7 +101,7 @@ def figures(
     v2's over `gaits`.
     """
     out: dict[str, float] = {}
-    random_amplitude = getattr(params, "model", "v1") == "v3"
+    random_amplitude = getattr(params, "model", "v1") not in ("v1", "v2")
     best = {}
     yaw_stops = []
     for variant in ("intact", "rigid", "damaged"):
@@ -199,7 +200,7 @@ def loss(fig: dict[str, float], model: str | None = None) -> float:
     told apart by their figures)."""
     if fig.get("diverged"):
         return DIVERGED_LOSS
-    if model == "v3":
+    if model not in (None, "v1", "v2"):
         return loss_v3(fig)
     if "sag_fraction" in fig:
         return loss_v2(fig)
@@ -270,7 +271,7 @@ def calibrate(
     on_score: Callable[[Score, bool], None] | None = None,
     done: list[dict] | None = None,
     gaits: np.ndarray = GAITS,
-    model: str = "v3",
+    model: str = DEFAULT_MODEL,
 ) -> Score:
     """CMA-ES over FREE (log space within bounds): exactly `evaluations` candidates scored.
 
@@ -351,7 +352,7 @@ def calibrate_to_file(
     seeds: int,
     on_score: Callable[[Score, bool], None] | None = None,
     gaits: np.ndarray = GAITS,
-    model: str = "v3",
+    model: str = DEFAULT_MODEL,
     resume: bool = True,
     search_seed: int = 0,
 ) -> Score:

@@ -24,7 +24,7 @@ __all__ = ["SimRobot", "SimTrialResult", "loaded_poses", "model_xml", "planar_ya
 
 
 def model_xml(params, variant: str) -> str:
-    """The MJCF of a variant in the parameters' model (v1, v2 or v3)."""
+    """The MJCF of a variant in the parameters' model (v1; v2 and the models built on it)."""
     if getattr(params, "model", "v1") == "v1":
         return build_mjcf(params, variant)
     from .model_v2 import build_mjcf_v2
