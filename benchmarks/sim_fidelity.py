@@ -23,7 +23,7 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from tensegrity.sim.calibrate import FREE_BY_MODEL, GAITS, heights  # noqa: E402
+from tensegrity.sim.calibrate import FITTED_BY_MODEL, GAITS, heights  # noqa: E402
 from tensegrity.sim.models import DEFAULT_MODEL, MODELS, default_params  # noqa: E402
 from tensegrity.sim.robot import RESETTLE_S, SimRobot  # noqa: E402
 
@@ -99,7 +99,7 @@ def physics(model: str, seeds: int) -> None:
         "",
         reached <= 3.0,
     )
-    free = FREE_BY_MODEL[model]
+    free = FITTED_BY_MODEL[model]
     at_bound = [
         f[0]
         for f in free

@@ -56,6 +56,9 @@ FREE_V3 = FREE_V2 + (
     ("rod_stiffness", 2000.0, 20000.0),
 )
 FREE_BY_MODEL = {"v1": FREE, "v2": FREE_V2, "v3": FREE_V3}
+#: what each model's default values were fitted over: v3's are v2's fit (its damping ratio and
+#: rods were chosen, at what converges and what the step resolves, which are FREE_V3's bounds)
+FITTED_BY_MODEL = {"v1": FREE, "v2": FREE_V2, "v3": FREE_V2}
 MAX_FORCE_N = 3.0
 MAX_SAG = 0.05
 MIN_DAMAGED_HEIGHT = 0.75
