@@ -2,6 +2,7 @@
 that is a frame of struts and rods; and v2 built exactly as it was, so its runs reproduce."""
 
 import hashlib
+import json
 
 import mujoco
 import numpy as np
@@ -179,3 +180,26 @@ def test_v3_calibration_holds_each_amplitude_within_twice_the_papers():
     for key, value in (("soft_amplitude_cm", 0.6), ("rigid_amplitude_cm", 0.2)):
         outside = dict(fig, **{key: value})
         assert loss(outside, "v3") > loss_v2(outside) + 0.2
+
+
+@pytest.mark.parametrize("search", [0, 1])
+def test_the_v3_calibration_journals_replay_as_the_searches_they_record(tmp_path, search):
+    # docs/simulation.md: each journal is `sim calibrate --model v3 --seeds 3 --evaluations 96
+    # --search-seed N`, so continuing it simulates nothing: CMA-ES asks for every candidate again
+    import shutil
+    from pathlib import Path
+
+    from tensegrity.sim.calibrate import calibrate_to_file
+
+    journal = Path(__file__).parents[2] / "docs" / "calibration" / f"model-v3-search{search}.jsonl"
+    copy = tmp_path / journal.name
+    shutil.copy(journal, copy)
+    replayed = []
+    best = calibrate_to_file(
+        copy, 96, 3, on_score=lambda s, r: replayed.append(r), model="v3", search_seed=search
+    )
+    assert len(replayed) == 96 and all(replayed)
+    assert copy.read_bytes() == journal.read_bytes()
+    lines = [json.loads(x) for x in journal.read_text().splitlines()]
+    assert best.loss == min(d["loss"] for d in lines)
+    assert {d["search_seed"] for d in lines} == {search} and {d["model"] for d in lines} == {"v3"}
