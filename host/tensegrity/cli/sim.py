@@ -241,7 +241,7 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def _board(args: argparse.Namespace) -> int:
     with sigint_deferred():
         from ..sim.board import SimBoard
-        from ..sim.models import DEFAULT_MODEL, default_params
+        from ..sim.models import default_params
         from ..vboard import parse_listen, prepare_root
     if args.listen and args.pty:
         raise TensegrityError("--listen and --pty are two links: give one")

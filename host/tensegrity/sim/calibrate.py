@@ -97,12 +97,20 @@ class Score:
 def figures(
     params: SimParams, seeds: int, gaits: np.ndarray = GAITS, seed_base: int = 1000
 ) -> dict[str, float]:
-    """The calibration figures of one parameter set (each gait run once per seed).
+    """The calibration figures of one parameter set (each gait run once per seed), or
+    {"diverged": 1.0} if its simulation diverged.
 
     Calibration scores seeds 1000, 1001...; validate on others (seed_base=2000). Model v3's
     amplitudes are over AMPLITUDE_GAITS random gaits a seed (the paper's measure), v1's and
     v2's over `gaits`.
     """
+    try:
+        return _figures(params, seeds, gaits, seed_base)
+    except SimDiverged:
+        return {"diverged": 1.0}
+
+
+def _figures(params, seeds: int, gaits: np.ndarray, seed_base: int) -> dict[str, float]:
     out: dict[str, float] = {}
     random_amplitude = getattr(params, "model", "v1") not in ("v1", "v2")
     best = {}
@@ -111,12 +119,9 @@ def figures(
         speeds = np.zeros((seeds, len(gaits)))
         amps = []
         for s in range(seeds):
-            try:
-                robot = SimRobot(variant, params, seed=seed_base + s)
-                trials = [robot.trial(x, g) for g, x in enumerate(gaits)]
-            except SimDiverged:
-                return {"diverged": 1.0}
-            for g, r in enumerate(trials):
+            robot = SimRobot(variant, params, seed=seed_base + s)
+            for g, x in enumerate(gaits):
+                r = robot.trial(x, g)
                 speeds[s, g] = r.result.speed_cm_s
                 if not random_amplitude:
                     amps.append(r.marker_z_amplitude_cm)
@@ -125,13 +130,9 @@ def figures(
             if random_amplitude and variant != "damaged":
                 # the paper's measure: random gaits, not the fast ones (a third of the amplitude)
                 xs = np.random.default_rng([seed_base + s, 7]).uniform(0, 1, (AMPLITUDE_GAITS, 3))
-                try:
-                    amps += [
-                        robot.trial(x, len(gaits) + i).marker_z_amplitude_cm
-                        for i, x in enumerate(xs)
-                    ]
-                except SimDiverged:
-                    return {"diverged": 1.0}
+                amps += [
+                    robot.trial(x, len(gaits) + i).marker_z_amplitude_cm for i, x in enumerate(xs)
+                ]
         # the best gait on average over seeds: what learning would settle on
         best[variant] = float(speeds.mean(0).max())
         if variant != "damaged":
@@ -143,10 +144,7 @@ def figures(
     out["damaged_ratio"] = best["damaged"] / max(best["intact"], 1e-6)
     out["yaw_stop_fraction"] = float(np.mean(yaw_stops))
     if getattr(params, "model", "v1") != "v1":
-        try:
-            out.update(statics(params, springs_removed=(0, 7, 15)))
-        except SimDiverged:
-            return {"diverged": 1.0}
+        out.update(statics(params, springs_removed=(0, 7, 15)))
         out["peak_force_n"] = params.peak_force_n
     return out
 
