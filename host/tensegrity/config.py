@@ -222,15 +222,48 @@ class _Checker:
 _MISSING = object()
 
 
+def url_problem(url: str) -> str | None:
+    """What is wrong with a pyserial URL of the socket:// or rfc2217:// kind (a host and a
+    port of 1 to 65535), or None. pyserial's own message for a bad port is about its logging
+    options; other ports and URLs are pyserial's to judge."""
+    scheme, sep, rest = url.partition("://")
+    if not sep or scheme not in ("socket", "rfc2217"):
+        return None
+    hostport = rest.split("?", 1)[0].split("/", 1)[0]
+    host, colon, port = hostport.rpartition(":")
+    if not colon or not host:
+        return f"{url!r} needs a host and a port: {scheme}://HOST:PORT"
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        return f"{url!r}: the port must be a number from 1 to 65535, got {port!r}"
+    return None
+
+
+def toml_text(raw: bytes, path: str | Path) -> str:
+    """A TOML file's bytes as text. TOML is UTF-8 (toml.io, v1.0.0); a byte-order mark (what
+    some Windows editors write first) is dropped, and anything else is a ConfigError that
+    names the file, the first bad byte and, for UTF-16, what to do."""
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        utf16 = raw[:2] in (b"\xff\xfe", b"\xfe\xff")
+        hint = "it is UTF-16: save it as UTF-8" if utf16 else "save it as UTF-8"
+        raise ConfigError(
+            f"{path} is not UTF-8 text, as a TOML file must be: byte {e.start} "
+            f"(0x{raw[e.start]:02x}) is not UTF-8 ({hint})"
+        ) from None
+
+
 def load(path: str | Path) -> dict[str, Any]:
     """The checked tables of a robot config; ConfigError naming the file, the table, the key,
     what was found and what is expected, for anything else. Opens nothing."""
     try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        data = tomllib.loads(toml_text(Path(path).read_bytes(), path))
     except FileNotFoundError:
         raise ConfigError(f"robot config {path} does not exist") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError(f"cannot read robot config {path}: {e}") from e
+    except OSError as e:
+        raise ConfigError(f"cannot read robot config {path}: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path} is not valid TOML: {e}") from e
     c = _Checker(path)
@@ -246,6 +279,9 @@ def load(path: str | Path) -> dict[str, Any]:
     kind = c.kind("robot", robot, ROBOT_SCHEMA)
     c.keys("robot", robot, ROBOT_SCHEMA[kind], kind)
     c.require("robot", robot, "port", ROBOT_SCHEMA[kind])
+    problem = url_problem(robot["port"])
+    if problem is not None:
+        raise ConfigError(f"{path}: [robot] port: {problem}")
     if kind == "qik" and "motors" in robot:
         motors = robot["motors"]
         if len(motors) != 3 or not all(isinstance(m, dict) for m in motors):

@@ -2,6 +2,7 @@
 simulated webcam renders (MuJoCo, offscreen: `render` tests), and the MPU-6050's low-pass."""
 
 import http.server
+import json
 import math
 import os
 import socketserver
@@ -92,8 +93,10 @@ def test_two_markers_of_a_setup_may_not_share_an_id():
 
 
 def test_the_sheet_prints_markers_at_their_size_and_a_pdf_of_a4_pages(tmp_path):
-    png = write_sheet(tmp_path / "sheet.png")  # page one at 300 dpi
-    img = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE)
+    pngs = write_sheet(tmp_path / "sheet.png")  # a PNG a page, at 300 dpi
+    assert [p.name for p in pngs] == ["sheet-1.png", "sheet-2.png", "sheet-3.png"]
+    assert not (tmp_path / "sheet.png").exists()
+    img = cv2.imread(str(pngs[0]), cv2.IMREAD_GRAYSCALE)
     from tensegrity.vision.locate import Detector
 
     seen = Detector().detect(img)
@@ -104,7 +107,10 @@ def test_the_sheet_prints_markers_at_their_size_and_a_pdf_of_a4_pages(tmp_path):
         assert side / px_per_mm == pytest.approx(20.0, abs=0.3)
     import re
 
-    pdf = write_sheet(tmp_path / "sheet.pdf").read_bytes()
+    floor_page = Detector().detect(cv2.imread(str(pngs[1]), cv2.IMREAD_GRAYSCALE))
+    assert set(FloorMarkers().places) <= set(floor_page)  # page two: the floor markers
+    (pdf_path,) = write_sheet(tmp_path / "sheet.pdf")
+    pdf = pdf_path.read_bytes()
     boxes = [
         tuple(round(float(v)) for v in m.split()[2:])
         for m in re.findall(rb"/MediaBox \[([^\]]*)\]", pdf)
@@ -128,6 +134,20 @@ def test_a_calibration_file_round_trips_and_a_bad_one_says_what_is_wrong(tmp_pat
         calibration_mod.load(tmp_path / "bad.json")
     with pytest.raises(VisionError, match="calibrate at the resolution"):
         back.check_frame(np.zeros((720, 1280, 3), np.uint8))
+    good = json.loads(path.read_text())
+    for key, value, words in [
+        ("size", "1280x720", r"'size' must be two whole numbers of pixels.*found '1280x720'"),
+        ("size", [640.5, 480], r"'size' must be two whole numbers"),
+        ("K", [[1, 2], [3, 4]], r"'K' must be a 3x3 array"),
+        ("dist", "none", r"'dist' must be 4, 5 or 8 numbers"),
+        ("K", None, r"has no 'K'"),
+    ]:
+        data = {k: v for k, v in good.items() if not (k == key and value is None)}
+        if value is not None:
+            data[key] = value
+        (tmp_path / "garbled.json").write_text(json.dumps(data))
+        with pytest.raises(VisionError, match=words):
+            calibration_mod.load(tmp_path / "garbled.json")
 
 
 # the low-pass the firmware selects

@@ -4,11 +4,15 @@ allowed, and argparse exits 2 with it."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import math
+import os
 import sys
 from pathlib import Path
 from typing import NoReturn
 
+from .. import TensegrityError
 from ..robots import parse_robot_spec
 
 
@@ -66,6 +70,47 @@ def path_arg(text: str) -> Path:
     return Path(text)
 
 
+def os_error_text(e: OSError) -> str:
+    """An OSError as one line: the file it was about and why ("nodir/x.json: No such file or
+    directory"), where Python's own text would quote errno and a tuple."""
+    why = e.strerror or str(e) or type(e).__name__
+    if e.filename is None:
+        return why
+    if getattr(e, "filename2", None) is not None:
+        return f"{e.filename} -> {e.filename2}: {why}"
+    return f"{e.filename}: {why}"
+
+
+def writable_file(path: Path, what: str) -> Path:
+    """`path` as a file this command can write, checked before any work is done: its folder
+    exists and can be written, and no folder stands at its name. A TensegrityError says which
+    of these fails (the write itself may still fail later: a full disk, a file system that
+    refuses; the caller says so too)."""
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise TensegrityError(f"{what} {path}: is a folder; give a file's name")
+        parent = path.parent
+        if not parent.is_dir():
+            raise TensegrityError(f"{what} {path}: the folder {parent} does not exist")
+    except OSError as e:  # a folder above it that cannot be looked into
+        raise TensegrityError(f"{what} {path}: {os_error_text(e)}") from None
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        where = path if path.exists() else f"the folder {parent}"
+        raise TensegrityError(f"{what} {path}: {where} cannot be written (permission denied)")
+    return path
+
+
+@contextlib.contextmanager
+def writing(what: str, path: Path):
+    """A block in which an OSError is one TensegrityError: what could not be written, and why."""
+    try:
+        yield
+    except OSError as e:
+        why = "permission denied" if e.errno in (errno.EACCES, errno.EPERM) else e.strerror
+        raise TensegrityError(f"cannot write {what} {path}: {why or e}") from None
+
+
 def seconds_at_most(what: str, high: float):
     def parse(text: str) -> float:
         text = text.strip()
@@ -78,6 +123,18 @@ def seconds_at_most(what: str, high: float):
         return value
 
     return parse
+
+
+def port_url(text: str) -> str:
+    """--port: a serial port or pyserial URL; a socket:// one with a host and a valid port."""
+    from ..config import url_problem
+
+    if not text.strip():
+        raise argparse.ArgumentTypeError("a port must not be empty")
+    problem = url_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return text
 
 
 def unit_float(text: str) -> float:

@@ -4,10 +4,27 @@ the tracker at rest, or make the same files from the simulated webcam to try it 
 from __future__ import annotations
 
 import argparse
+import errno
+import os
 from pathlib import Path
 
-from .args import Parser, int_at_least, path_arg, seconds_at_most
+from .. import TensegrityError
+from .args import Parser, int_at_least, path_arg, seconds_at_most, writable_file, writing
 from .output import say
+
+
+def _positive_px(text: str) -> float:
+    text = text.strip()
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--max-rms must be a number, got {text!r}") from None
+    if not 0 < value < 100:  # NaN fails this too
+        raise argparse.ArgumentTypeError(
+            f"--max-rms must be a reprojection error in pixels, above 0 and below 100 (1.0: a "
+            f"good calibration is 0.2-0.5), got {text}"
+        )
+    return value
 
 
 def add_parser(sub) -> None:
@@ -48,7 +65,7 @@ def add_parser(sub) -> None:
     cal.add_argument("--height", type=int_at_least(16, "--height", 8192), default=720)
     cal.add_argument(
         "--max-rms",
-        type=float,
+        type=_positive_px,
         default=1.0,
         metavar="PX",
         help="refuse a calibration whose reprojection error is above PX (1.0)",
@@ -92,14 +109,35 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 def _setup(config: Path):
-    from ..config import ConfigError, load
+    from ..config import load
     from ..rigs import camera_setup
 
-    cfg = load(config)
+    return _camera_tracker(load(config), config), camera_setup(load(config)["tracker"], config)
+
+
+def _camera_tracker(cfg: dict, config: Path) -> dict:
+    """The rig's [tracker] table, which must be a camera's."""
+    from ..config import ConfigError
+
     tracker = cfg["tracker"]
-    if tracker["kind"] != "camera":
-        raise ConfigError(f'{config}: [tracker] kind is {tracker["kind"]!r}, not "camera"')
-    return tracker, camera_setup(tracker, config)
+    if tracker.get("kind") != "camera":
+        if tracker == {"kind": "manual"} and not _has_tracker_table(config):
+            found = "has no [tracker] table"
+        else:
+            found = f"has [tracker] kind = {tracker.get('kind')!r}"
+        raise ConfigError(
+            f'{config} {found}; a webcam rig needs [tracker] kind = "camera" with its device '
+            'and calibration (docs/hardware.md, "A webcam as the tracker")'
+        )
+    return tracker
+
+
+def _has_tracker_table(config: Path) -> bool:
+    import tomllib
+
+    from ..config import toml_text
+
+    return "tracker" in tomllib.loads(toml_text(Path(config).read_bytes(), config))
 
 
 def _markers(args) -> int:
@@ -107,11 +145,9 @@ def _markers(args) -> int:
 
     robot, floor = RobotMarkers(), FloorMarkers()
     if args.config is not None:
-        from ..config import ConfigError, load
+        from ..config import load
 
-        tracker = load(args.config)["tracker"]
-        if tracker["kind"] != "camera":
-            raise ConfigError(f'{args.config}: [tracker] kind is not "camera"')
+        tracker = _camera_tracker(load(args.config), args.config)
         kw = {k: float(tracker[k]) for k in ("pair_gap_mm", "marker_mm", "lift_mm") if k in tracker}
         if "marker_mm" in kw:
             kw["card_mm"] = kw["marker_mm"] + 2
@@ -121,9 +157,12 @@ def _markers(args) -> int:
                 {int(k): (float(v[0]), float(v[1])) for k, v in tracker["floor"].items()},
                 float(tracker.get("floor_marker_mm", 60.0)),
             )
-    path = write_sheet(args.out, robot, floor)
+    writable_file(args.out, "--out")
+    with writing("the marker sheet", args.out):
+        paths = write_sheet(args.out, robot, floor)
     say(
-        f"wrote {path}: {len(robot.ids)} robot cards ({robot.marker_mm:g} mm, about "
+        f"wrote {', '.join(map(str, paths))}: {len(robot.ids)} robot cards "
+        f"({robot.marker_mm:g} mm, about "
         f"{mass_g(robot):.1f} g with their posts' glue), {len(floor.places)} floor markers "
         f"({floor.marker_mm:g} mm), the calibration board; print at 100% and measure the ruler"
     )
@@ -135,6 +174,7 @@ def _calibrate(args) -> int:
     from ..vision.calibration import calibrate
     from ..vision.sources import FolderSource, open_source
 
+    writable_file(args.out, "--out")  # before the views are collected, not after
     if args.images is not None:
         if not args.images.is_dir():
             raise VisionError(f"--images {args.images}: no such folder")
@@ -145,7 +185,8 @@ def _calibrate(args) -> int:
     else:
         frames = _collect_views(open_source(args.device, args.width, args.height, 30), args.views)
     calib = calibrate(frames, max_rms_px=args.max_rms)
-    calib.save(args.out)
+    with writing("the calibration", args.out):
+        calib.save(args.out)
     w, h = calib.size
     say(
         f"{args.out}: {w}x{h}, {calib.views} views, reprojection error {calib.rms_px:.3f} px, "
@@ -193,6 +234,7 @@ def _check(args) -> int:
     from ..vision.locate import Locator
     from ..vision.sources import open_source
 
+    _check_snapshot(args.snapshot)
     tracker_cfg, (calib, markers, floor) = _setup(args.config)
     source = open_source(
         tracker_cfg["device"],
@@ -222,7 +264,10 @@ def _check(args) -> int:
     if frame is None:
         raise TrackingLost(f"no frame from the camera {tracker_cfg['device']!r}")
     fix = poses[-1][1] if poses else None
-    cv2.imwrite(str(args.snapshot), annotate(frame, tracker.last_detections, fix, locator))
+    picture = annotate(frame, tracker.last_detections, fix, locator)
+    with writing("the snapshot", args.snapshot):
+        if not cv2.imwrite(str(args.snapshot), picture):
+            raise OSError(f"OpenCV wrote nothing to {args.snapshot}")
     ts = [t for t, _ in poses]
     rate = (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 1 and ts[-1] > ts[0] else 0.0
     say(
@@ -243,6 +288,18 @@ def _check(args) -> int:
     return 0 if stats["located"] else 1
 
 
+def _check_snapshot(path: Path) -> None:
+    """--snapshot: a picture file OpenCV can write, in a folder that can be written."""
+    from ..vision import VisionError, load_cv2
+
+    if not load_cv2().haveImageWriter(str(path)):
+        raise VisionError(
+            f"--snapshot {path}: OpenCV writes no picture of type {path.suffix or '(none)'!r}; "
+            "give a .png (or .jpg) file"
+        )
+    writable_file(path, "--snapshot")
+
+
 def _simulate(args) -> int:
     import cv2
 
@@ -251,7 +308,12 @@ def _simulate(args) -> int:
     from ..sim.scene import Scene, measured_markers
 
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise TensegrityError(f"--out {out} is a file; give a folder (it is made if need be)")
+    with writing("the folder", out):
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise PermissionError(errno.EACCES, "permission denied", str(out))
     robot = SimRobot("intact", seed=args.seed)
     markers = measured_markers(robot)
     spec = WebcamSpec(seed=args.seed)

@@ -2,9 +2,10 @@
 
 Each command module adds its parser (`add_parser`) and names the function that runs it; the
 errors a user can cause become one line and an exit code here, in one place: 1 for a
-TensegrityError (or a ValueError a check raised), 130 for Ctrl-C, 143 for SIGTERM, 2 for a bad
-option (argparse). Only argparse and the standard library are imported at start (`--help` and
-`--version` answer at once); each command imports what it needs when it runs.
+TensegrityError (or a ValueError a check raised) and for an OSError no check foresaw (the file
+and why, never a traceback), 130 for Ctrl-C, 143 for SIGTERM, 2 for a bad option (argparse).
+Only argparse and the standard library are imported at start (`--help` and `--version` answer
+at once); each command imports what it needs when it runs.
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from . import (
     report,
     sim,
 )
-from .args import Parser
-from .signals import Terminated, on_sigint
+from .args import Parser, os_error_text
+from .signals import Terminated, on_sigint, sigterm_interrupts
 
 DESCRIPTION = """\
 Learn gaits for a vibrating soft tensegrity robot by trial and error (Bayesian optimisation
@@ -81,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
         print("tensegrity: interrupted", file=sys.stderr)
         return 130
     try:
-        return args.run(args, parser)
+        with sigterm_interrupts():  # SIGTERM (kill, a service manager) stops as Ctrl-C does
+            return args.run(args, parser)
     except (TensegrityError, ValueError) as e:
         print(f"tensegrity: error: {e}", file=sys.stderr)
         return 1
@@ -90,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
         how = "terminated (SIGTERM)" if isinstance(e, Terminated) else "interrupted"
         print(f"tensegrity: {how}{stopped}", file=sys.stderr)
         return 143 if isinstance(e, Terminated) else 130
+    except OSError as e:  # a file or device no check above foresaw: which, and why
+        print(f"tensegrity: error: {os_error_text(e)}", file=sys.stderr)
+        return 1
     except EOFError:
         print(
             "tensegrity: error: the operator's input closed; use --auto for unattended runs",

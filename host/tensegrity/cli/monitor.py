@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 import time
 
-from .args import seconds_at_most
+from .args import port_url, seconds_at_most
 
 
 def add_parser(sub) -> None:
     mon = sub.add_parser("monitor", help="show a strut board's live telemetry, once a second")
-    mon.add_argument("--port", required=True, help="serial port or pyserial URL of the board")
+    mon.add_argument(
+        "--port", required=True, type=port_url, help="serial port or pyserial URL of the board"
+    )
     mon.add_argument(
         "--seconds",
         type=seconds_at_most("--seconds", 1e9),

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from .. import TensegrityError
-from .args import Parser, int_at_least, path_arg
+from .args import Parser, int_at_least, path_arg, port_url, seed_number
 
 
 def add_parser(sub) -> None:
@@ -22,7 +22,10 @@ def add_parser(sub) -> None:
     )
     pcheck = psub.add_parser("check", help="check a board at a URL against SPEC.md")
     pcheck.add_argument(
-        "--port", required=True, help="the board's pyserial URL (/dev/ttyUSB0, socket://...)"
+        "--port",
+        required=True,
+        type=port_url,
+        help="the board's pyserial URL (/dev/ttyUSB0, socket://...)",
     )
     pcheck.add_argument(
         "--key",
@@ -39,7 +42,7 @@ def add_parser(sub) -> None:
     )
     pcheck.add_argument(
         "--seed",
-        type=int,
+        type=seed_number,
         default=None,
         help="vary the generated cases with this seed (default: the same cases every run)",
     )

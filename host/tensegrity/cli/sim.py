@@ -15,6 +15,7 @@ from .args import (
     seconds_at_most,
     seed_number,
     unit_float,
+    writable_file,
 )
 from .output import say
 from .signals import sigint_deferred
@@ -245,6 +246,7 @@ def _board(args: argparse.Namespace) -> int:
         from ..vboard import parse_listen, prepare_root
     if args.listen and args.pty:
         raise TensegrityError("--listen and --pty are two links: give one")
+    writable_file(args.toml, "--toml")  # and its folder the camera's calibration's, if --camera
     _, world_port = parse_listen(args.world)
     root = prepare_root(None, args.board, args.listen, name="sim-board")
     board = SimBoard(

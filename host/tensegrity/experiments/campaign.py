@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import TensegrityError
+from ..config import ConfigError, toml_text
 from ..learn import ALGORITHMS, PROFILES
 from ..robots import parse_robot_spec
 
@@ -258,9 +259,11 @@ def load_campaign(name_or_path: str | Path) -> Campaign:
         raw = source.read_text(encoding="utf-8")
     else:
         try:
-            raw = Path(text).read_text(encoding="utf-8")
+            raw = toml_text(Path(text).read_bytes(), text)
         except OSError as e:
             raise CampaignError(f"cannot read {text}: {e.strerror or e}") from None
+        except ConfigError as e:
+            raise CampaignError(str(e)) from None
     try:
         data = tomllib.loads(raw)
     except tomllib.TOMLDecodeError as e:

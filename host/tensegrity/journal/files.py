@@ -92,9 +92,13 @@ class DirectoryLock:
 def file_in_the_way(p: Path) -> str | None:
     """Why p cannot become a directory (it, or a folder above it, is a file), or None."""
     for parent in [p, *p.parents]:
-        if parent.exists() and not parent.is_dir():
+        try:
+            exists, is_dir = parent.exists(), parent.is_dir()
+        except PermissionError:  # a folder above it that may not be looked into
+            return f"{parent.parent} cannot be looked into (permission denied)"
+        if exists and not is_dir:
             return "it is a file" if parent == p else f"it is below {parent}, which is a file"
-        if parent.exists():
+        if exists:
             return None
     return None
 

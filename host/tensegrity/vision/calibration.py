@@ -87,14 +87,47 @@ def load(path: str | Path) -> Calibration:
         raise VisionError(f"{path} is no calibration file: {e}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise VisionError(f"{path} is no calibration file (format {FORMAT!r} expected)")
+    expected = {
+        "K": "a 3x3 array of numbers (the camera matrix)",
+        "dist": "4, 5 or 8 numbers (the distortion coefficients)",
+        "size": "two whole numbers of pixels, [width, height]",
+    }
+    for key, what in expected.items():
+        if key not in data:
+            raise VisionError(
+                f"{path}: the calibration has no {key!r} ({what}); make it anew with "
+                "`tensegrity camera calibrate`"
+            )
+
+    def garbled(key: str) -> VisionError:
+        shown = repr(data[key])
+        shown = shown if len(shown) <= 60 else shown[:57] + "..."
+        return VisionError(
+            f"{path}: the calibration's {key!r} must be {expected[key]}; found {shown}"
+        )
+
+    numbers = (int, float)
     try:
         K = np.array(data["K"], dtype=float)
+    except (TypeError, ValueError):
+        raise garbled("K") from None
+    try:
         dist = np.array(data["dist"], dtype=float).ravel()
-        size = tuple(int(v) for v in data["size"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise VisionError(f"{path}: the calibration lacks or garbles {e}") from None
-    if K.shape != (3, 3) or dist.shape[0] not in (4, 5, 8) or len(size) != 2:
-        raise VisionError(f"{path}: K must be 3x3, dist 4, 5 or 8 numbers, size two")
+    except (TypeError, ValueError):
+        raise garbled("dist") from None
+    raw_size = data["size"]
+    if not (
+        isinstance(raw_size, list)
+        and len(raw_size) == 2
+        and all(isinstance(v, numbers) and not isinstance(v, bool) for v in raw_size)
+        and all(v == int(v) and v > 0 for v in raw_size)
+    ):
+        raise garbled("size")
+    size = (int(raw_size[0]), int(raw_size[1]))
+    if K.shape != (3, 3):
+        raise garbled("K")
+    if dist.shape[0] not in (4, 5, 8):
+        raise garbled("dist")
     if not (np.isfinite(K).all() and np.isfinite(dist).all()) or K[0, 0] <= 0 or K[1, 1] <= 0:
         raise VisionError(f"{path}: the calibration holds non-finite or non-positive numbers")
     return Calibration(

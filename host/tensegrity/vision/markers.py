@@ -367,8 +367,9 @@ def write_sheet(
     robot: RobotMarkers | None = None,
     floor: FloorMarkers | None = None,
     board: CharucoSpec | None = None,
-) -> Path:
-    """The markers and the board at their printed size, as a PDF (or a PNG of page one)."""
+) -> list[Path]:
+    """The markers and the board at their printed size: a PDF of three A4 pages, or for a
+    .png name one PNG a page at 300 dpi (OUT-1.png, OUT-2.png, OUT-3.png). The files written."""
     robot, floor, board = robot or RobotMarkers(), floor or FloorMarkers(), board or CharucoSpec()
     check_ids(robot, floor, board)
     path = Path(out)
@@ -378,14 +379,16 @@ def write_sheet(
         raise VisionError(f"--out {path}: the directory {path.parent} does not exist")
     figs = _draw_sheet(robot, floor, board)
     if path.suffix.lower() == ".png":
-        figs[0].savefig(path, dpi=300)
-        return path
+        pages = [path.with_name(f"{path.stem}-{k}{path.suffix}") for k in range(1, len(figs) + 1)]
+        for fig, page in zip(figs, pages, strict=True):
+            fig.savefig(page, dpi=300)
+        return pages
     from matplotlib.backends.backend_pdf import PdfPages
 
     with PdfPages(path) as pdf:
         for fig in figs:
             pdf.savefig(fig)
-    return path
+    return [path]
 
 
 def mass_g(

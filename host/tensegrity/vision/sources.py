@@ -14,6 +14,7 @@ middle of the frame's exposure, as well as it can be known), frame BGR uint8; No
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 import urllib.parse
@@ -97,7 +98,13 @@ class FolderSource:
 
     def __init__(self, path: str | Path, period_s: float = 1 / 30) -> None:
         self.cv2 = load_cv2()
-        self.files = sorted(p for p in Path(path).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        try:
+            self.files = sorted(
+                p for p in Path(path).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+            )
+        except OSError as e:
+            why = "permission denied" if isinstance(e, PermissionError) else e.strerror or e
+            raise VisionError(f"the folder {path} cannot be read: {why}") from None
         if not self.files:
             raise VisionError(f"{path} holds no images ({', '.join(IMAGE_SUFFIXES)})")
         self.period_s = period_s
@@ -107,6 +114,8 @@ class FolderSource:
         while self._i < len(self.files):
             path = self.files[self._i]
             self._i += 1
+            if not os.access(path, os.R_OK):
+                raise VisionError(f"{path} cannot be read: permission denied")
             frame = self.cv2.imread(str(path), self.cv2.IMREAD_COLOR)
             if frame is None:
                 raise VisionError(f"{path} is not an image OpenCV can read")
