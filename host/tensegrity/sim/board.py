@@ -10,14 +10,19 @@ simulated one, so the world runs the physics to the wall clock's now (the soft r
 about ten times faster than real time) before every sensor read and every 5 ms besides.
 
 The world also answers, on a TCP port of its own, one JSON line per request:
-  {"op": "pose"}             the ground truth: strut-end centroid (cm), yaw (rad), time (s)
+  {"op": "pose"}             the ground truth: strut-end centroid (cm), yaw (rad), time (s),
+                             and how far the physics was behind the wall clock (lag_s)
   {"op": "place", "attempt": N}   the robot back in place, as the person does between trials
   {"op": "state"}            the motors' drives, the IMU's true readings, the battery
+A pose is the robot's at the wall clock's time of the request: a physics that fell behind (a
+machine too busy for it) catches up first, and says so meanwhile about once a second with a
+line {"wait": true, "lag_s": S} before the answer.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import socket
 import threading
@@ -27,9 +32,41 @@ from typing import Any
 
 import numpy as np
 
-from ..vboard import Mpu6050, VirtualBoard
+from ..vboard import Mpu6050, VirtualBoard, VirtualBoardError
 
 G = 9.80665
+log = logging.getLogger(__name__)
+
+
+class FairLock:
+    """A re-entrant lock that a thread holding it briefly, again and again, hands over: the
+    stepping loop takes it for each 1-ms chunk of physics, and without `yield_to_waiters`
+    between chunks a thread waiting for it (a pose, a place, a camera frame) could wait for
+    the whole catch-up, since a thread that releases a lock and takes it again at once wins
+    it over one that must first wake up."""
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self._count = threading.Lock()
+        self._waiting = 0
+
+    def __enter__(self) -> FairLock:
+        with self._count:
+            self._waiting += 1
+        try:
+            self._lock.acquire()
+        finally:
+            with self._count:
+                self._waiting -= 1
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._lock.release()
+
+    def yield_to_waiters(self) -> None:
+        """Let a thread that waits for the lock take it (call it without holding the lock)."""
+        while self._waiting:
+            time.sleep(0.0005)
 
 
 class SimBoard(VirtualBoard):
@@ -50,7 +87,7 @@ class SimBoard(VirtualBoard):
 
         self.sim = SimRobot(variant, params or default_params(DEFAULT_MODEL), seed)
         self.sim.place_for(0)
-        self.sim_lock = threading.RLock()
+        self.sim_lock = FairLock()
         self._sim_t0 = time.monotonic()
         self._sim_start = float(self.sim.data.time)
         self._reference = self.sim.markers()
@@ -59,36 +96,88 @@ class SimBoard(VirtualBoard):
         super().__init__(root, board, imu=imu, **kwargs)
         self.world = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.world.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.world.bind(("127.0.0.1", world_port))
-        self.world.listen(4)
+        try:
+            self.world.bind(("127.0.0.1", world_port))
+            self.world.listen(4)
+        except OSError as e:
+            self.world.close()
+            super().close()
+            raise VirtualBoardError(
+                f"--world tcp://127.0.0.1:{world_port}: cannot listen there: "
+                f"{e.strerror or e} (another simulated world?); give another port"
+            ) from None
         self.world_port = self.world.getsockname()[1]
         self._world_thread = threading.Thread(target=self._serve_world, daemon=True)
         self._physics_thread = threading.Thread(target=self._run_physics, daemon=True)
-        self.behind_s = 0.0  # how far the physics fell behind the wall clock, at worst
+        #: the most the physics ran slower than the wall clock in one catch-up (0: it keeps up)
+        self.behind_s = 0.0
+        self._stepping = threading.Lock()  # one thread steps the physics at a time
+        self._placed = 0  # how often the robot was put back (each starts a new clock)
 
     # physics on the wall clock
-    def advance(self) -> None:
-        """Run the physics up to now, with the motors at what the firmware drives them."""
+    def lag_s(self) -> float:
+        """How far the physics is behind the wall clock now (0 when it has caught up)."""
         with self.sim_lock:
-            drive = np.array(self.motor_drive(), dtype=float)
-            scale = self.sim._omega_trial if hasattr(self.sim, "_omega_trial") else self.sim._omega
-            self.sim.data.ctrl[:3] = drive * scale
             target = self._sim_start + (time.monotonic() - self._sim_t0)
+            return max(0.0, target - float(self.sim.data.time))
+
+    def advance(self, budget_s: float | None = None, on_wait=None) -> None:
+        """Run the physics up to now, with the motors at what the firmware drives them.
+
+        In 1-ms chunks, each with the lock held, so that a request (placing the robot, a
+        frame of the camera) waits for one chunk, never for the whole catch-up of a physics
+        that fell behind on a busy machine. `budget_s`: give up after this much wall time (a
+        sensor read takes the newest state there is, as a chip would, rather than stall the
+        firmware); `on_wait(lag_s)`: called about once a second while catching up takes
+        longer. One thread steps at a time; a second one waits for it, then goes on to now."""
+        t0 = time.monotonic()
+        told = t0
+        while True:  # another thread may be catching up: wait for it, or for the budget
+            left = 1.0 if budget_s is None else min(1.0, budget_s - (time.monotonic() - t0))
+            if self._stepping.acquire(timeout=left) if left > 0 else self._stepping.acquire(False):
+                break
+            if budget_s is not None and time.monotonic() - t0 >= budget_s:
+                return
+            if on_wait is not None:
+                told = time.monotonic()
+                on_wait(self.lag_s())
+        try:
+            with self.sim_lock:
+                placed = self._placed
+                target = self._sim_start + (time.monotonic() - self._sim_t0)
             dt = self.sim.params.timestep
-            n = int((target - self.sim.data.time) / dt)
-            if n > 0:
-                t = time.monotonic()
-                # in 1-ms steps, each fed to the MPU-6050's low-pass filter as its internal
-                # 1-kHz sampling sees the motion (the vibration is 150-230 Hz)
-                chunk = max(1, round(0.001 / dt))
-                done = 0
-                while done < n:
-                    k = min(chunk, n - done)
+            stepped, began = 0, time.monotonic()
+            # in 1-ms steps, each fed to the MPU-6050's low-pass filter as its internal
+            # 1-kHz sampling sees the motion (the vibration is 150-230 Hz)
+            chunk = max(1, round(0.001 / dt))
+            while True:
+                with self.sim_lock:
+                    if self._placed != placed:  # the robot was put back: a new clock
+                        return
+                    n = int((target - self.sim.data.time) / dt)
+                    if n <= 0:
+                        # slower than real time by this much while it stepped, if at all
+                        spent = time.monotonic() - began
+                        self.behind_s = max(self.behind_s, spent - stepped * dt)
+                        return
+                    k = min(chunk, n)
+                    drive = np.array(self.motor_drive(), dtype=float)
+                    scale = getattr(self.sim, "_omega_trial", self.sim._omega)
+                    self.sim.data.ctrl[:3] = drive * scale
                     self.sim._steps(k, last=True)  # the sensors in the step read only
-                    done += k
                     acc, gyro = self.sim.imu()
                     self.imu.feed(k * dt, acc / G, np.degrees(gyro))
-                self.behind_s = max(self.behind_s, (time.monotonic() - t) - n * dt)
+                    stepped += k
+                self.sim_lock.yield_to_waiters()
+                now = time.monotonic()
+                lag = (self._sim_start + (now - self._sim_t0)) - float(self.sim.data.time)
+                if budget_s is not None and now - t0 > budget_s:
+                    return
+                if on_wait is not None and now - told > 1.0:
+                    told = now
+                    on_wait(lag)
+        finally:
+            self._stepping.release()
 
     def _run_physics(self) -> None:
         while not self._stop.is_set():
@@ -96,15 +185,18 @@ class SimBoard(VirtualBoard):
             time.sleep(0.005)
 
     def _imu_sample(self) -> tuple[np.ndarray, np.ndarray]:
-        self.advance()
+        self.advance(budget_s=0.005)
         with self.sim_lock:
             acc, gyro = self.sim.imu()
         return acc / G, np.degrees(gyro)
 
-    def pose(self) -> dict[str, float]:
+    def pose(self, on_wait=None) -> dict[str, float]:
+        """The ground truth now: the physics caught up to the wall clock first (on_wait(lag)
+        about once a second while that takes long), and how far behind it was."""
         from .geometry import planar_yaw
 
-        self.advance()
+        lag = self.lag_s()
+        self.advance(on_wait=on_wait)
         with self.sim_lock:
             now = self.sim.markers()
             c = now[:, :2].mean(0) * 100.0
@@ -114,6 +206,7 @@ class SimBoard(VirtualBoard):
                 "y_cm": float(c[1]),
                 "yaw_rad": planar_yaw(self._reference, now),
                 "z_cm": float(now[:, 2].mean() * 100.0),
+                "lag_s": lag,
             }
 
     def place(self, attempt: int) -> None:
@@ -123,9 +216,10 @@ class SimBoard(VirtualBoard):
             self._reference = self.sim.markers()
             self._sim_t0 = time.monotonic()
             self._sim_start = float(self.sim.data.time)
+            self._placed += 1
 
     def state(self) -> dict[str, Any]:
-        self.advance()
+        self.advance(budget_s=0.05)
         with self.sim_lock:
             acc, gyro = self.sim.imu()
             rotor = [
@@ -141,6 +235,7 @@ class SimBoard(VirtualBoard):
                 "gyro_rad_s": gyro.tolist(),
                 "battery_v": self.battery_v,
                 "behind_s": self.behind_s,
+                "lag_s": self.lag_s(),
             }
 
     # the world's service
@@ -161,7 +256,12 @@ class SimBoard(VirtualBoard):
                     req = json.loads(line)
                     op = req.get("op")
                     if op == "pose":
-                        answer: Any = self.pose()
+
+                        def waiting(lag: float) -> None:
+                            f.write(json.dumps({"wait": True, "lag_s": lag}).encode() + b"\n")
+                            f.flush()
+
+                        answer: Any = self.pose(on_wait=waiting)
                     elif op == "place":
                         self.place(int(req.get("attempt", 0)))
                         answer = {"ok": True}
@@ -178,13 +278,23 @@ class SimBoard(VirtualBoard):
         finally:
             conn.close()
 
+    def _start_clock(self) -> None:
+        """The physics' time starts with the wall clock's now, when the board starts (what
+        came before, the interpreter's start or the camera's calibration, is no lag)."""
+        with self.sim_lock:
+            self._sim_t0 = time.monotonic()
+            self._sim_start = float(self.sim.data.time)
+            self._placed += 1
+
     def start(self) -> SimBoard:
-        super().start()
+        self._start_clock()
         self._world_thread.start()
         self._physics_thread.start()
+        super().start()
         return self
 
     def serve(self) -> None:
+        self._start_clock()
         self._world_thread.start()
         self._physics_thread.start()
         super().serve()
@@ -203,11 +313,20 @@ class SimBoard(VirtualBoard):
 
 
 class WorldClient:
-    """A client of a SimBoard's world service (tcp://127.0.0.1:PORT)."""
+    """A client of a SimBoard's world service (tcp://127.0.0.1:PORT).
 
-    def __init__(self, url: str, timeout_s: float = 5.0) -> None:
+    A world whose physics fell behind the wall clock (a busy machine) catches up before it
+    says where the robot is, and says meanwhile, about once a second, how far behind it is:
+    the client waits as long as those lines come, says so (`on_wait`, by default a warning
+    every 5 s), and gives up with a TrackingLost only when the world is silent for
+    `timeout_s`."""
+
+    def __init__(self, url: str, timeout_s: float = 5.0, on_wait=None) -> None:
         from ..vboard import parse_listen
 
+        self.url = url
+        self.timeout_s = timeout_s
+        self.on_wait = on_wait if on_wait is not None else _warn_every(5.0)
         host, port = parse_listen(url)
         try:
             self.sock = socket.create_connection((host, port), timeout=timeout_s)
@@ -218,14 +337,46 @@ class WorldClient:
         self.f = self.sock.makefile("rwb")
 
     def ask(self, **req: Any) -> dict[str, Any]:
-        self.f.write(json.dumps(req).encode() + b"\n")
-        self.f.flush()
-        line = self.f.readline()
-        if not line:
-            from ..trackers import TrackingLost
+        from ..trackers import TrackingLost
 
-            raise TrackingLost("the simulated world closed its connection")
-        return json.loads(line)
+        try:
+            self.f.write(json.dumps(req).encode() + b"\n")
+            self.f.flush()
+            while True:
+                line = self.f.readline()
+                if not line:
+                    raise TrackingLost(
+                        f"the simulated world at {self.url} closed its connection (did "
+                        "tensegrity sim board stop?)"
+                    )
+                answer = json.loads(line)
+                if not answer.get("wait"):
+                    return answer
+                self.on_wait(float(answer.get("lag_s", 0.0)))
+        except TimeoutError:
+            raise TrackingLost(
+                f"the simulated world at {self.url} said nothing for {self.timeout_s:g} s "
+                f"about {req.get('op')!r} (is tensegrity sim board still running?)"
+            ) from None
+        except OSError as e:
+            raise TrackingLost(f"the simulated world at {self.url}: {e.strerror or e}") from None
 
     def close(self) -> None:
         self.sock.close()
+
+
+def _warn_every(period_s: float):
+    """on_wait for a WorldClient: a warning at most every period_s, saying how far behind."""
+    last = [-float("inf")]
+
+    def warn(lag_s: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= period_s:
+            last[0] = now
+            log.warning(
+                "the simulated world is %.1f s behind real time (the machine is busy); "
+                "waiting while it catches up",
+                lag_s,
+            )
+
+    return warn

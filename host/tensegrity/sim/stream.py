@@ -114,8 +114,8 @@ class WebcamStream:
             while not self._stop.is_set():
                 qposes, t_first = [], None
                 for j in range(s.subframes):
+                    b.advance()  # outside the lock: advance takes it a step at a time
                     with b.sim_lock:
-                        b.advance()
                         qposes.append(b.sim.data.qpos.copy())
                     t_first = time.monotonic() if t_first is None else t_first
                     if j + 1 < s.subframes:

@@ -63,6 +63,7 @@ def prepare_root(
     cfg: dict[str, Any] = {"board": board, "name": name}
     if listen is not None:
         host, port = parse_listen(listen)
+        check_free(host, port, listen)
         cfg.update(link="tcp", tcp_host=host, tcp_port=port, wifi_ssid="virtual")
     (path / "strut" / "config.json").write_text(json.dumps(board_config(board, None) | cfg))
     return path
@@ -76,3 +77,25 @@ def parse_listen(url: str) -> tuple[str, int]:
     if not port.isdigit() or not 0 <= int(port) <= 65535:
         raise VirtualBoardError(f"the port of {url!r} must be 0..65535 (0: any free one)")
     return host or "127.0.0.1", int(port)
+
+
+def check_free(host: str, port: int, what: str) -> None:
+    """A VirtualBoardError unless (host, port) can be listened on now: bound as the firmware
+    binds it (SO_REUSEADDR), which Linux refuses while another socket listens there. Without
+    this, a second board on a taken port would start, say where to connect, and never listen
+    (its firmware's bind fails inside the interpreter)."""
+    import socket
+
+    if port == 0:
+        return
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind((host, port))
+    except OSError as e:
+        raise VirtualBoardError(
+            f"{what}: cannot listen on {host}:{port}: {e.strerror or e} (another board or "
+            "program listens there); give another port"
+        ) from None
+    finally:
+        s.close()
