@@ -89,6 +89,7 @@ class Board:
         self.vals = array("i", [0] * 24)
         self.seq = 0
         self.now_ms = 0
+        self.boot_ms = None  # the clock at the first poll: board_ms counts from there
         self.default_ttl_ms = default_ttl_ms
         self.low_battery_v = low_battery_v
         self.battery_low = False
@@ -156,7 +157,7 @@ class Board:
 
     def fault(self, code, detail=0):
         self.vals[0] = code
-        self.vals[1] = self.now_ms & 0x3FFFFFFF
+        self.vals[1] = self.uptime_ms(self.now_ms)
         self.vals[2] = detail & 0xFFFF
         self._send(_FAULT)
 
@@ -319,9 +320,18 @@ class Board:
         m = self.motors.now
         return m[0] != 0 or m[1] != 0 or m[2] != 0
 
+    def uptime_ms(self, now_ms):
+        """board_ms (SPEC.md 5): since the firmware started, wrapping at 2^30 as ticks do; a
+        board that restarted counts from 0 again (a host sees a reboot in it)."""
+        if self.boot_ms is None:
+            self.boot_ms = now_ms
+        return ticks_diff(now_ms, self.boot_ms) & 0x3FFFFFFF
+
     def poll(self, now_ms):
         """Read what the link has, then apply the time rules (link loss, time-to-live, kicks)."""
         self.now_ms = now_ms
+        if self.boot_ms is None:
+            self.boot_ms = now_ms
         if self.link.new_session():  # a new TCP host: its numbering starts afresh (SPEC.md 4)
             self.new_session()
             self.filter.last = -1
@@ -343,7 +353,7 @@ class Board:
                 self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms)
                 if len(self.pending) < 4:  # the host is likely gone: tell the next one too
                     self.pending.append(
-                        (schema.FAULT_LINK_LOST, now_ms & 0x3FFFFFFF, self.link_timeout_ms)
+                        (schema.FAULT_LINK_LOST, self.uptime_ms(now_ms), self.link_timeout_ms)
                     )
             elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:
                 self.stop()
@@ -381,7 +391,7 @@ class Board:
         """Encode and send one telemetry frame (no allocation; values beyond a field's range
         are clamped to it, never refused)."""
         v = self.vals
-        v[0] = now_ms & 0x3FFFFFFF
+        v[0] = self.uptime_ms(now_ms)
         imu = self.imu
         if imu is not None:
             for k in range(3):

@@ -129,7 +129,19 @@ def test_a_link_loss_is_told_to_the_next_session_too():
     board.poll(2000)
     got = host.read(link)
     assert [g[0] for g in got] == ["info", "identity", "ack", "fault"]
-    assert got[3][2] == [schema.FAULT_LINK_LOST, 1300, 250]
+    # board_ms: 300 ms after the firmware's first poll, at 1000 (SPEC.md 5)
+    assert got[3][2] == [schema.FAULT_LINK_LOST, 300, 250]
+
+
+def test_board_ms_counts_from_the_firmware_s_start_whatever_the_clock_says():
+    # a board's ticks start near 0 at power-on, the unix port's at the host's uptime: board_ms
+    # counts from the firmware's first poll on both, so a host sees a restart in it; it
+    # wraps as ticks do
+    for start in (0, 963_980, (1 << 30) - 100):
+        board, link, host, pwms = setup(start)
+        board.telemetry((start + 250) & ((1 << 30) - 1))
+        ((name, _, vals),) = host.read(link)
+        assert name == "telemetry" and vals[0] == 250, (start, vals[0])
 
 
 def test_maintenance_stops_acks_then_reboots():

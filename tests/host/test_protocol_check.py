@@ -2,6 +2,7 @@
 and not, and against a lax board it must fail."""
 
 import binascii
+import contextlib
 import os
 import pty
 import struct
@@ -118,9 +119,10 @@ def test_a_lax_board_fails_with_the_smallest_frame_named():
     assert "rule(s) failed" in out.splitlines()[-1] and out.rstrip().endswith("motors stopped")
 
 
-def test_the_signed_tcp_firmware_passes_every_rule_rebooted_through_the_command(tmp_path):
-    # the board served by `python -m tensegrity.vboard`, rebooted by the user's command (its
-    # SIGHUP: power off and on), signing, on TCP: every rule runs, none is left out
+@contextlib.contextmanager
+def _signed_tcp_board(tmp_path):
+    """(url, key file, pid) of the board served by `python -m tensegrity.vboard`, signing, on
+    TCP, which SIGHUP reboots (power off and on)."""
     import socket as socketlib
 
     root = tmp_path / "board"
@@ -147,16 +149,31 @@ def test_the_signed_tcp_firmware_passes_every_rule_rebooted_through_the_command(
         (root / "tensegrity.key").write_bytes(key)
         os.kill(proc.pid, 1)  # SIGHUP: the board starts again, with its key
         _wait_signing(port)
-        url = f"socket://127.0.0.1:{port}"
-        p = check(url, "--key", str(keyfile), "--reboot", f"kill -HUP {proc.pid}; sleep 1")
+        yield f"socket://127.0.0.1:{port}", keyfile, proc.pid
     finally:
         proc.terminate()
         proc.wait()
+
+
+def test_the_signed_tcp_firmware_passes_every_rule_rebooted_through_the_command(tmp_path):
+    # rebooted by the user's command (its SIGHUP): every rule runs, none is left out
+    with _signed_tcp_board(tmp_path) as (url, keyfile, pid):
+        p = check(url, "--key", str(keyfile), "--reboot", f"kill -HUP {pid}; sleep 1")
     assert p.returncode == 0, p.stdout + p.stderr
     assert "NOT RUN" not in p.stdout and "FAIL" not in p.stdout, p.stdout
     for name in ("signing.tcp", "reboot.floor", "reboot.first_seq", "signing.fault8"):
         assert f"PASS  {name}" in p.stdout, p.stdout
     assert p.stdout.splitlines()[-1] == "all rules run passed; motors stopped"
+
+
+def test_a_reboot_command_that_reboots_nothing_fails_the_rules_that_need_a_reboot(tmp_path):
+    with _signed_tcp_board(tmp_path) as (url, keyfile, _):
+        p = check(url, "--key", str(keyfile), "--reboot", "true")
+    assert p.returncode == 1, p.stdout + p.stderr
+    for name in ("reboot.floor", "reboot.first_seq"):
+        assert f"FAIL  {name}" in p.stdout, p.stdout
+    assert "the board did not reboot: its uptime went on" in p.stdout, p.stdout
+    assert "all rules run passed" not in p.stdout
 
 
 def test_an_unexpected_error_fails_its_rule_with_the_frames_and_the_next_rule_runs(tmp_path):
@@ -181,6 +198,47 @@ def test_an_unexpected_error_fails_its_rule_with_the_frames_and_the_next_rule_ru
     assert broken.detail == "unexpected KeyError: 'a parse the rule did not expect'"
     text = broken.line()
     assert "the last frames exchanged:" in text and "got  ack" in text and "sent 02 01" in text
+
+
+def test_a_board_late_once_is_measured_again_and_one_late_every_time_fails(tmp_path):
+    """A timing rule the board misses (Late) runs again, up to LATE_TRIES times: late once
+    then on time passes, saying so; late every time fails with every measurement."""
+    from tensegrity.link import conformance
+    from tensegrity.link.conformance.board import Late
+    from tensegrity.link.conformance.registry import Rule
+
+    calls = {"once": 0, "always": 0}
+
+    def late_once(board, settings):
+        calls["once"] += 1
+        board.heartbeat_after(b"")
+        if calls["once"] == 1:
+            raise Late("the stop came 262 ms (board_ms) after the motor was seen running")
+        return 1
+
+    def late_always(board, settings):
+        calls["always"] += 1
+        raise Late(f"a frame every {60 + calls['always']} ms (board_ms), not 50")
+
+    saved = list(conformance.RULES)
+    conformance.RULES[:] = [
+        saved[0],
+        Rule("late.once", "4", "late once", late_once),
+        Rule("late.always", "4", "late always", late_always),
+    ]
+    try:
+        with virtual_board(tmp_path, tcp=False) as board:
+            results = list(conformance.check(board.device, examples=3))
+    finally:
+        conformance.RULES[:] = saved
+    once, always = results[1], results[2]
+    assert once.passed and calls["once"] == 2
+    assert "late once, then on time when measured again: the stop came 262 ms" in once.line()
+    assert not always.passed and calls["always"] == conformance.LATE_TRIES == 3
+    assert always.detail == (
+        "a frame every 61 ms (board_ms), not 50; again: a frame every 62 ms (board_ms), not 50; "
+        "again: a frame every 63 ms (board_ms), not 50"
+    )
 
 
 def test_the_rule_table_in_the_docs_is_the_kits():

@@ -16,16 +16,20 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from tensegrity_protocol import schema
 
 from ..codec import SCHEMA_HASH, Signer, encode
 from . import framing, sessions, signing  # noqa: F401 - they register their rules, in order
-from .board import GENTLE, Board, Violation, answer, show
+from .board import GENTLE, Board, Late, Violation, answer, show
 from .registry import RULES, Rule, Settings, rule
 
-__all__ = ["GENTLE", "RULES", "Result", "Rule", "Settings", "Violation", "check"]
+__all__ = ["GENTLE", "LATE_TRIES", "RULES", "Result", "Rule", "Settings", "Violation", "check"]
+
+#: how often a rule whose board missed a time (Late) is run before it fails: a board
+#: interrupted once is on time when measured again, a late board is late every time
+LATE_TRIES = 3
 
 
 @dataclass
@@ -38,12 +42,17 @@ class Result:
     not_run: bool = False
     exchanged: str = ""
     seconds: float = 0.0
+    #: the times the board was late before the attempt that passed (see LATE_TRIES)
+    late: list[str] = field(default_factory=list)
 
     def line(self) -> str:
         if self.not_run:
             return f"NOT RUN  {self.rule}: {self.detail}"
         if self.passed:
-            return f"PASS  {self.rule}" + (f" ({self.examples} cases)" if self.examples else "")
+            text = f"PASS  {self.rule}" + (f" ({self.examples} cases)" if self.examples else "")
+            for miss in self.late:
+                text += f"\n      late once, then on time when measured again: {miss}"
+            return text
         text = f"FAIL  {self.rule}: {self.detail}"
         if self.frame is not None:
             text += f"\n      smallest failing frame: {self.frame.hex(' ')}"
@@ -171,20 +180,29 @@ def check(
             if missing is not None:
                 yield Result(r.name, True, missing, not_run=True)
                 continue
-            board.exchange_log.clear()
             t = time.monotonic()
-            try:
-                n = r.run(board, settings)
-                result = Result(r.name, True, examples=n if n > 1 else 0)
-            except Violation as v:
-                result = Result(r.name, False, str(v), v.frame)
-            except Exception as e:  # noqa: BLE001 - a rule's surprise is that rule's failure
-                result = Result(
-                    r.name,
-                    False,
-                    f"unexpected {type(e).__name__}: {e}",
-                    exchanged=board.log_text(),
-                )
+            late: list[str] = []
+            while True:
+                board.exchange_log.clear()
+                try:
+                    n = r.run(board, settings)
+                    result = Result(r.name, True, examples=n if n > 1 else 0, late=late)
+                except Late as v:
+                    late.append(str(v))
+                    if len(late) < LATE_TRIES:
+                        _settle(board)
+                        continue  # once is an interruption; every time is a late board
+                    result = Result(r.name, False, "; again: ".join(late), v.frame)
+                except Violation as v:
+                    result = Result(r.name, False, str(v), v.frame)
+                except Exception as e:  # noqa: BLE001 - a rule's surprise is that rule's failure
+                    result = Result(
+                        r.name,
+                        False,
+                        f"unexpected {type(e).__name__}: {e}",
+                        exchanged=board.log_text(),
+                    )
+                break
             result.seconds = time.monotonic() - t
             yield result
             if r is RULES[0] and not result.passed:

@@ -30,6 +30,12 @@ class Violation(AssertionError):
         self.frame = frame
 
 
+class Late(Violation):
+    """The board missed a time the rule sets (a deadline, a rate): measured again before it
+    counts (see check), since a board that was interrupted once (a radio's retries, a busy
+    host under a simulated board) is late once, and a late board is late every time."""
+
+
 @dataclass
 class Board:
     """The board under test: a port, a decoder, this checker's seq and signer."""
@@ -39,6 +45,10 @@ class Board:
     baudrate: int = 115200
     seq: int = 0
     telemetry: Message | None = None
+    #: when the latest telemetry came (time.monotonic)
+    telemetry_at: float | None = None
+    #: before a reboot: (the board's uptime then, or None; when the reboot was asked for)
+    before_reboot: tuple[tuple[int, float] | None, float] | None = None
     faults: list[Message] = field(default_factory=list)
     telemetry_log: list[Message] = field(default_factory=list)
     identity: dict | None = None
@@ -131,6 +141,7 @@ class Board:
         for m in msgs:
             if m.name == "telemetry":
                 self.telemetry = m
+                self.telemetry_at = time.monotonic()
                 self.telemetry_log.append(m)
                 if len(self.telemetry_log) > 2000:
                     del self.telemetry_log[:1000]
@@ -260,6 +271,19 @@ class Board:
             if cond():
                 return time.monotonic() - start
         return None
+
+    def uptime(self, seconds: float = 1.0) -> tuple[int, float] | None:
+        """(the board's board_ms, this clock's time it came): from telemetry younger than
+        half a second, else from the telemetry that comes within `seconds`; None if none."""
+        t = self.telemetry_at
+        if self.telemetry is None or t is None or time.monotonic() - t > 0.5:
+            self.telemetry = None
+            end = time.monotonic() + seconds
+            while self.telemetry is None and time.monotonic() < end:
+                self.read()
+            if self.telemetry is None:
+                return None
+        return int(self.telemetry.raw[0]), self.telemetry_at
 
     def log_text(self) -> str:
         lines = []

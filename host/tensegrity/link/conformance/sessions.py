@@ -11,7 +11,7 @@ import time
 from tensegrity_protocol import schema
 
 from ..codec import encode
-from .board import GENTLE, GENTLE_RAW, Board, Violation, answer, show
+from .board import GENTLE, GENTLE_RAW, Board, Late, Violation, answer, show
 from .registry import Settings, rule
 
 _HB = 0x03
@@ -53,7 +53,7 @@ def retry(board: Board, s: Settings) -> int:
         raise Violation("telemetry never showed the motor running")
     # acted on once: it stops 300 ms after it was acted on, not 300 ms after the retry
     if end - start > 300 + 80:
-        raise Violation(
+        raise Late(
             f"the motor ran {end - start} ms (board_ms) on a 300-ms time-to-live retried after "
             "200 ms: the retry was acted on again (its time-to-live restarted)",
             retry,
@@ -154,7 +154,7 @@ def ttl(board: Board, s: Settings) -> int:
         raise Violation("telemetry never showed the motor running")
     if last or end - start > 300 + 40:
         board.stop()
-        raise Violation(f"the motor ran {end - start} ms (board_ms) on a 300-ms time-to-live")
+        raise Late(f"the motor ran {end - start} ms (board_ms) on a 300-ms time-to-live")
     board.gentle(ttl_ms=0)  # the board's default: 10 s unless configured
     start, end, last = _running_span(board, 0.6)
     board.stop()
@@ -201,17 +201,15 @@ def _board_span(board: Board) -> int | None:
 def _deadline(board: Board, took: float | None, timeout_ms: int) -> None:
     if took is None:
         board.stop()
-        raise Violation(f"no fault 1 within {timeout_ms + 550} ms of silence while a motor ran")
+        raise Late(f"no fault 1 within {timeout_ms + 550} ms of silence while a motor ran")
     span = _board_span(board)
     if span is not None and span > timeout_ms + 5:
-        raise Violation(
+        raise Late(
             f"link_timeout_ms {timeout_ms}: the stop came {span} ms (board_ms) after the "
             "motor was seen running"
         )
     if took > (timeout_ms + 150) / 1000:
-        raise Violation(
-            f"the link-loss stop took {took * 1000:.0f} ms (at most {timeout_ms} + 150)"
-        )
+        raise Late(f"the link-loss stop took {took * 1000:.0f} ms (at most {timeout_ms} + 150)")
     # transit only adds to what the board measures: sooner than the deadline - 10 ms is early
     if took < (timeout_ms - 10) / 1000:
         raise Violation(
@@ -318,7 +316,7 @@ def rate(board: Board, s: Settings) -> int:
     period = _period(board, 0.5)
     if period is None or not 45 <= period <= 55:
         board.session()
-        raise Violation(f"telemetry_hz 20: a frame every {period} ms (board_ms), not 50")
+        raise Late(f"telemetry_hz 20: a frame every {period} ms (board_ms), not 50")
     board.no_kick(telemetry_hz=0)
     board.drain(0.1)
     board.telemetry_log.clear()

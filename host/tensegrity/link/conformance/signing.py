@@ -242,7 +242,9 @@ def tcp_newcomer(board: Board, s: Settings) -> int:
 
 def _reboot(board: Board, s: Settings) -> None:
     """Reboot the board and wait until it answers again, acting on nothing meanwhile (the
-    probe is an unknown message id: nack 1, which no seq rule sees)."""
+    probe is an unknown message id: nack 1, which no seq rule sees). The board's uptime
+    before it is kept: the rule's next session checks that the board did restart."""
+    board.before_reboot = (board.uptime(), time.monotonic())
     board.close()
     s.reboot()
     end = time.monotonic() + 15.0
@@ -262,6 +264,33 @@ def _reboot(board: Board, s: Settings) -> None:
             opened = False
             time.sleep(0.2)
     raise Violation("the board did not answer within 15 s of the reboot")
+
+
+def _check_rebooted(board: Board) -> None:
+    """The board's uptime (telemetry's board_ms, in the session just opened) started again
+    at the reboot: a --reboot command that reboots nothing fails its rules, never passes them."""
+    assert board.before_reboot is not None, "_check_rebooted without _reboot"
+    before, asked_at = board.before_reboot
+    now = board.uptime()
+    if now is None:
+        raise Violation("no telemetry in the session after the reboot: its uptime is unknown")
+    board_ms, at = now
+    since_ms = (at - asked_at) * 1000.0
+    if before is not None:
+        went_on = before[0] + (at - before[1]) * 1000.0
+        # a board that restarted has counted at most the time since the command; one that
+        # did not, all of it since the uptime read before it (one second's leeway each way)
+        if board_ms > went_on - 1000.0 or board_ms > since_ms + 1000.0:
+            raise Violation(
+                f"the board did not reboot: its uptime went on from {before[0]} ms to "
+                f"{board_ms} ms across the --reboot command ({since_ms / 1000:.1f} s); check "
+                "the command reboots this board"
+            )
+    elif board_ms > since_ms + 1000.0:
+        raise Violation(
+            f"the board did not reboot: its uptime is {board_ms} ms, {since_ms / 1000:.1f} s "
+            "after the --reboot command; check the command reboots this board"
+        )
 
 
 def _peek_floor(board: Board) -> int:
@@ -289,10 +318,12 @@ def reboot_floor(board: Board, s: Settings) -> int:
     _refused(board, frame, seq, _HB, "a command taken before the reboot, again")
     _peek_floor(board)
     board.session()  # the first command acted on after the boot
+    _check_rebooted(board)
     taken = board.signer.last
     _reboot(board, s)
     floor = _peek_floor(board)
     board.session()
+    _check_rebooted(board)
     if floor - taken > (1 << 16):
         raise Violation(
             f"one command after a boot, then a reboot: the floor moved {floor - taken} past it, "
@@ -323,6 +354,7 @@ def reboot_first_seq(board: Board, s: Settings) -> int:
                 frame,
             )
         board.seq = first
+        board.session()
+        _check_rebooted(board)
         n += 1
-    board.session()
     return n
