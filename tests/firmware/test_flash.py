@@ -46,7 +46,7 @@ def cli(*args, timeout=180):
         [sys.executable, "-m", "tensegrity", *args],
         capture_output=True,
         text=True,
-        timeout=timeout,
+        timeout=scaled(timeout),
     )
 
 
@@ -307,7 +307,7 @@ def test_flash_over_usb_while_a_host_drives_it_over_wifi(vboard, tmp_path):
                 robot.hold(0.1)  # the host goes on until the board goes away
             except Exception:
                 break
-        out, err = flashing.communicate(timeout=180)
+        out, err = flashing.communicate(timeout=scaled(180))
     finally:
         robot.port.close()
     assert flashing.returncode == 0, err

@@ -41,7 +41,9 @@ def make_root(root: Path, board: str = "virtual", **config) -> Path:
     return root
 
 
-def wait_for_tcp(port: int, board: VirtualBoard, timeout_s: float = 10.0) -> None:
+def wait_for_tcp(port: int, board: VirtualBoard, timeout_s: float = 30.0) -> None:
+    """Until the board's firmware listens: its interpreter's start can take seconds on a busy
+    machine, and the deadline only says how long a board that never listens takes to fail."""
     deadline = time.monotonic() + scaled(timeout_s)
     while time.monotonic() < deadline:
         try:

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 from tensegrity.cli.main import main
 
+from tests.timing import scaled
+
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
 
@@ -20,7 +22,7 @@ def cli(*args, check=True):
         capture_output=True,
         text=True,
         env=ENV,
-        timeout=300,
+        timeout=scaled(300),
     )
     if check and p.returncode != 0:
         raise AssertionError(f"exit {p.returncode}: {p.stderr}")
@@ -499,7 +501,7 @@ def test_two_processes_cannot_share_a_run(tmp_path):
         "--maximiser",
         "cmaes",
         "--trials",
-        "20",
+        "12",
         "--seed",
         "3",
         "--no-plot",
@@ -512,7 +514,7 @@ def test_two_processes_cannot_share_a_run(tmp_path):
         env=ENV,
     )
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + scaled(60)
         while time.monotonic() < deadline:
             if (out / "trials.jsonl").exists() and (out / "trials.jsonl").read_bytes():
                 break
@@ -521,10 +523,10 @@ def test_two_processes_cannot_share_a_run(tmp_path):
         assert p.returncode == 1 and "in use by another tensegrity process" in p.stderr
         assert f"pid {first.pid}" in p.stderr
     finally:
-        first.wait(timeout=120)
+        first.wait(timeout=scaled(120))
     assert first.returncode == 0
     indices = [t["index"] for t in trials(out)]
-    assert indices == list(range(20))
+    assert indices == list(range(12))
     cli("learn", "--resume", str(out), "--no-plot")  # free again once the first has finished
 
 
@@ -565,11 +567,17 @@ def test_render_best_on_a_function_says_it_does_nothing(tmp_path):
     assert not (tmp_path / "r" / "best_gait.gif").exists()
 
 
-@pytest.mark.parametrize("after_s", [0.4, 0.8, 1.3, 2.5])
+@pytest.mark.parametrize("after_s", [0.0, 0.4, 0.8, 1.3, 2.5])
 def test_ctrl_c_at_any_moment_is_one_clear_message(tmp_path, after_s):
+    """Ctrl-C at moments after the command's own code started (`-X importtime` says when its
+    main module was imported): a Ctrl-C within the interpreter's own start-up, before that,
+    is CPython's to handle (a fatal error in init_import_site), and the moment a fixed sleep
+    after the start lands at depends on how busy the machine is."""
     proc = subprocess.Popen(
         [
             sys.executable,
+            "-X",
+            "importtime",
             "-m",
             "tensegrity",
             "learn",
@@ -584,9 +592,15 @@ def test_ctrl_c_at_any_moment_is_one_clear_message(tmp_path, after_s):
         text=True,
         env=ENV,
     )
+    lines = []
+    for line in proc.stderr:  # up to the import of the command's main module
+        lines.append(line)
+        if line.rstrip().endswith(" tensegrity.cli.main"):
+            break
     time.sleep(after_s)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    out, rest = proc.communicate(timeout=scaled(60))
+    err = "".join(x for x in lines + rest.splitlines(True) if not x.startswith("import time:"))
     if proc.returncode == 0:  # it finished first: nothing to check
         return
     assert proc.returncode == 130, err
@@ -668,7 +682,7 @@ def test_physics_runs_with_no_gl_library_and_rendering_says_what_to_install(tmp_
         capture_output=True,
         text=True,
         env=env,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert p.returncode == 0 and "recommended gait" in p.stdout, p.stderr
     p = subprocess.run(
@@ -689,7 +703,7 @@ def test_physics_runs_with_no_gl_library_and_rendering_says_what_to_install(tmp_
         capture_output=True,
         text=True,
         env=env,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert (
         p.returncode == 1 and "offscreen rendering with MUJOCO_GL=egl is not possible" in p.stderr

@@ -239,7 +239,7 @@ def test_qik_commands_find_and_rename_a_new_controller():
             [sys.executable, "-m", "tensegrity", "qik", "scan", "--port", fake.device_path],
             capture_output=True,
             text=True,
-            timeout=60,
+            timeout=scaled(60),
         )
         assert p.returncode == 0 and "device id 9: firmware version 2" in p.stdout
         proc = subprocess.Popen(
@@ -266,7 +266,7 @@ def test_qik_commands_find_and_rename_a_new_controller():
             assert chunk, proc.stderr.read()
             prompt += chunk
         fake.power_cycle()  # switches it off and on, then presses Enter
-        out, err = proc.communicate(b"\n", timeout=60)
+        out, err = proc.communicate(b"\n", timeout=scaled(60))
         assert proc.returncode == 0, err
         assert b"answers to device id 0" in out
     finally:

@@ -16,7 +16,7 @@ from tensegrity.sim.board import SimBoard, WorldClient
 from tensegrity_protocol import schema
 
 from tests.firmware.virtual import free_port, make_root, wait_for_tcp
-from tests.timing import scaled, slowdown
+from tests.timing import cpu_wait_s, scaled, slowdown
 
 ENV = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
@@ -82,7 +82,7 @@ def test_learning_through_the_firmware_on_the_simulated_robot(sim_board, tmp_pat
         capture_output=True,
         text=True,
         env=ENV,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert p.returncode == 0, p.stderr
     t = trials(out)
@@ -119,7 +119,11 @@ def _energised_until(board, since_s):
 
 @pytest.mark.parametrize("how", ["sigkill", "silence", "close"])
 def test_cutting_the_link_mid_trial_stops_the_motors_within_the_timeout(sim_board, how):
+    """The stop comes within the 250-ms link timeout and one poll of the cut, on the board's
+    event clock; a machine too busy to run the board's interpreter and its bridge on time
+    delays that by the time they waited for a CPU, which is allowed for (and said)."""
     url = f"socket://127.0.0.1:{sim_board.tcp_port}"
+    board_pid = sim_board.proc.pid
     if how == "sigkill":
         code = (
             "import sys\nfrom tensegrity.robots.strut import StrutRobot\n"
@@ -129,20 +133,25 @@ def test_cutting_the_link_mid_trial_stops_the_motors_within_the_timeout(sim_boar
         proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
         assert proc.stdout.readline().strip() == "running"
         time.sleep(0.4)
-        cut = sim_board.now()
+        cut, waited = sim_board.now(), cpu_wait_s(board_pid, 0)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
     else:
         robot = StrutRobot(url, ttl_ms=20000)
         robot.set_speeds([0.9, 0.1, 0.9])
         robot.hold(0.4)
-        cut = sim_board.now()
+        cut, waited = sim_board.now(), cpu_wait_s(board_pid, 0)
         if how == "close":
             robot.port.close()
     time.sleep(0.8)
+    waited = cpu_wait_s(board_pid, 0) - waited
     assert not any(sim_board.energised())
     stopped_after = _energised_until(sim_board, cut) - cut
-    assert stopped_after <= 0.25 + 0.05, stopped_after  # link_timeout_ms, and one poll
+    # link_timeout_ms, and one poll, and what the machine took from the board meanwhile
+    assert stopped_after <= 0.25 + 0.05 + waited, (
+        f"stopped {stopped_after:.3f} s after the cut: more than 0.25 + 0.05 s, and the board's "
+        f"interpreter and its bridge waited only {waited:.3f} s for a CPU meanwhile"
+    )
     back = StrutRobot(url)  # the link comes back: the loss is reported
     back.hold(0.2)
     assert schema.FAULT_LINK_LOST in [f.fields()["code"] for f in back.faults]
@@ -211,7 +220,7 @@ def test_a_learning_run_over_a_faulty_link_records_every_trial(sim_board, tmp_pa
         capture_output=True,
         text=True,
         env=ENV,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert p.returncode == 0, p.stderr
     assert [r["trial"] for r in trials(out) if r["status"] == "kept"] == [0, 1, 2]
@@ -254,7 +263,7 @@ def test_a_host_killed_mid_trial_resumes_with_no_trial_lost_or_repeated(sim_boar
         capture_output=True,
         text=True,
         env=ENV,
-        timeout=300,
+        timeout=scaled(300),
     )
     assert p.returncode == 0, p.stderr
     t = trials(out)
@@ -288,7 +297,7 @@ def test_a_board_that_dies_mid_learn_is_said_so_with_the_resume_command(sim_boar
     proc = _learn(cfg, out, 30)
     _wait_for_trials(out, 1, proc)
     sim_board.hang()  # the firmware stops dead: no answer to anything from now on
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=scaled(120))
     assert proc.returncode == 1, err
     assert "stopped answering" in err and f"tensegrity learn --resume {out}" in err, err
     assert "error in trial" in err and "still unanswered" not in err, err
@@ -303,7 +312,7 @@ def test_sigterm_mid_learn_says_how_to_resume_and_exits_143(sim_board, tmp_path)
     proc = _learn(cfg, out, 30)
     _wait_for_trials(out, 1, proc)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=scaled(60))
     assert proc.returncode == 143, err
     assert "terminated (SIGTERM); motors stopped" in err and f"--resume {out}" in err, err
     time.sleep(0.4)

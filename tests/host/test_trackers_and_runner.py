@@ -238,7 +238,7 @@ def test_drive_runs_a_gait_on_the_qik_with_manual_tracking(tmp_path):
             input="9\nn\n",
             capture_output=True,
             text=True,
-            timeout=60,
+            timeout=scaled(60),
         )
         assert p.returncode == 0, p.stderr
         assert "9.00 cm in 0.30 s; speed 30.00 cm/s" in p.stdout
@@ -312,7 +312,7 @@ def test_imu_tracker_and_monitor_on_the_virtual_board():
             [sys.executable, "-m", "tensegrity", "monitor", "--port", url, "--seconds", "2.5"],
             capture_output=True,
             text=True,
-            timeout=60,
+            timeout=scaled(60),
         )
         assert p.returncode == 0, p.stderr
         assert "board 'virtual'" in p.stdout
@@ -388,7 +388,7 @@ def test_learn_on_hardware_asks_the_operator_and_journals_every_decision(tmp_pat
             input=script,
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=scaled(120),
         )
         assert p.returncode == 0, p.stderr
         import json
