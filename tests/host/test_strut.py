@@ -127,7 +127,7 @@ def test_a_refused_command_raises_with_the_reason():
 def test_unknown_port_is_a_clear_error():
     from tensegrity.link.session import LinkError
 
-    with pytest.raises(LinkError, match="cannot open /dev/nonexistent"):
+    with pytest.raises(LinkError, match="no serial port /dev/nonexistent: is the board plugged in"):
         StrutRobot("/dev/nonexistent")
 
 

@@ -122,6 +122,29 @@ def test_a_snapshot_that_can_be_written_is_written(rig):
     assert "snapshot: snap.png" in p.stderr and cv2.imread(str(rig / "snap.png")) is not None
 
 
+def test_outputs_on_a_file_system_that_refuses_files_are_said_before_any_work(tmp_path):
+    # /proc: the modes say root may write there, the file system says no
+    p = cli("sim", "map", "--out", "/proc/x.json")
+    assert one_error_line(p) and "the folder /proc cannot be written" in p.stderr, p.stderr
+    assert "running" not in p.stderr  # refused before the map's hundreds of trials
+    p = cli("camera", "calibrate", "--images", str(tmp_path), "--out", "/proc/c.json")
+    assert one_error_line(p) and "the folder /proc cannot be written" in p.stderr, p.stderr
+
+
+@pytest.mark.parametrize(
+    "port, words",
+    [
+        ("/dev/nonexistent", "no serial port /dev/nonexistent: is the board plugged in"),
+        ("socket://127.0.0.1:1", "nothing listens at socket://127.0.0.1:1"),
+    ],
+)
+def test_a_port_that_does_not_open_says_what_to_do(port, words):
+    for args in (["monitor", "--port", port, "--seconds", "1"], ["qik", "scan", "--port", port]):
+        p = cli(*args)
+        assert one_error_line(p) and words in p.stderr, p.stderr
+        assert "[Errno" not in p.stderr
+
+
 def test_simulate_out_that_is_a_file_is_refused(tmp_path):
     f = tmp_path / "a_file.txt"
     f.write_text("mine")

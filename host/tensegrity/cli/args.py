@@ -84,8 +84,8 @@ def os_error_text(e: OSError) -> str:
 def writable_file(path: Path, what: str) -> Path:
     """`path` as a file this command can write, checked before any work is done: its folder
     exists and can be written, and no folder stands at its name. A TensegrityError says which
-    of these fails (the write itself may still fail later: a full disk, a file system that
-    refuses; the caller says so too)."""
+    of these fails (the write itself may still fail later, on a full disk say: the caller says
+    so too)."""
     path = Path(path)
     try:
         if path.is_dir():
@@ -93,11 +93,22 @@ def writable_file(path: Path, what: str) -> Path:
         parent = path.parent
         if not parent.is_dir():
             raise TensegrityError(f"{what} {path}: the folder {parent} does not exist")
+        exists = path.exists()
     except OSError as e:  # a folder above it that cannot be looked into
         raise TensegrityError(f"{what} {path}: {os_error_text(e)}") from None
-    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        where = path if path.exists() else f"the folder {parent}"
-        raise TensegrityError(f"{what} {path}: {where} cannot be written (permission denied)")
+    if exists and not os.access(path, os.W_OK):
+        raise TensegrityError(f"{what} {path}: it cannot be written (permission denied)")
+    # what the modes allow, the file system may still refuse (/proc, a read-only mount): a
+    # file made and removed there says for sure
+    probe = parent / f".{path.name}.{os.getpid()}.probe"
+    try:
+        probe.open("x").close()
+        probe.unlink()
+    except OSError as e:
+        why = "permission denied" if e.errno in (errno.EACCES, errno.EPERM) else e.strerror
+        raise TensegrityError(
+            f"{what} {path}: the folder {parent} cannot be written ({why})"
+        ) from None
     return path
 
 

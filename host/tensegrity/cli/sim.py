@@ -346,8 +346,7 @@ def _map(args: argparse.Namespace) -> int:
         raise PriorError(f"--out {out}: a map is a .json file")
     if out.exists():
         raise PriorError(f"--out {out} exists: give a new file")
-    if not out.parent.is_dir():
-        raise PriorError(f"--out {out}: the directory {out.parent} does not exist")
+    writable_file(out, "--out")  # before the hundreds of trials, not after
     n = 9 + args.points
     say(f"running {args.robot} at {n} gaits on {args.seeds} seed(s): {n * args.seeds} trials")
     data = simulated_map(args.robot, points=args.points, seeds=args.seeds, cache=False)

@@ -9,6 +9,7 @@ import sys
 import time
 from collections.abc import Callable
 
+from ..link.ports import open_failure
 from .files import BAUD, MARCH, MPY_ARCH, FlashError, mpy_cross_version
 
 #: the firmware's note of why it was reset (strut/startup.py RESET_NOTE): a reset asked for
@@ -46,9 +47,7 @@ def open_port(port: str, timeout_s: float = 0.05):
                 f"{port} is in use by {_lock_holder(port)}; stop it first (a board has one "
                 "host at a time)"
             ) from None
-        if "No such file" in text or "could not open" in text:
-            raise FlashError(f"no serial port {port}: is the board plugged in?") from None
-        raise FlashError(f"cannot open {port}: {text}") from None
+        raise FlashError(open_failure(port, e)) from None
 
 
 def _read_for(ser, seconds: float, until: Callable[[bytes], bool] | None = None) -> bytes:

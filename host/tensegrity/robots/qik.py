@@ -18,6 +18,7 @@ import numpy as np
 import serial
 
 from .. import TensegrityError
+from ..link.ports import open_failure
 from . import check_speeds
 
 BAUD_DETECT = 0xAA
@@ -124,7 +125,7 @@ class QikRobot:
                 config.port, baudrate=config.baud, timeout=0.2
             )
         except (serial.SerialException, ValueError) as e:
-            raise QikError(f"cannot open {config.port}: {e}") from e
+            raise QikError(open_failure(config.port, e)) from None
         self.speeds = [0, 0, 0]
         self._last_sent = 0.0
         self.port.write(bytes([BAUD_DETECT]))
@@ -213,7 +214,7 @@ def _open(port: str, baud: int) -> serial.SerialBase:
     try:
         ser = serial.serial_for_url(port, baudrate=baud, timeout=0.05)
     except (serial.SerialException, ValueError) as e:
-        raise QikError(f"cannot open {port}: {e}") from e
+        raise QikError(open_failure(port, e)) from None
     ser.write(bytes([BAUD_DETECT]))  # the controllers learn the baud rate from it
     time.sleep(0.01)
     return ser

@@ -14,6 +14,7 @@ from tensegrity_protocol import schema
 
 from ..link import keys
 from ..link.codec import SCHEMA_HASH, Message, Signer, StreamDecoder
+from ..link.ports import open_failure
 from ..link.session import (
     AuthRefused,
     CommandRefused,
@@ -60,7 +61,7 @@ class StrutRobot:
             # exclusive: a second program on the same board is refused, not interleaved
             self.port = serial.serial_for_url(url, baudrate=baudrate, timeout=0.01, exclusive=True)
         except (serial.SerialException, ValueError) as e:
-            raise LinkError(f"cannot open {url}: {e}") from e
+            raise LinkError(open_failure(url, e)) from None
         self.url = url
         self.decoder = StreamDecoder()
         if "://" not in url:
