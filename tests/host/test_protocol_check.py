@@ -167,13 +167,23 @@ def test_the_signed_tcp_firmware_passes_every_rule_rebooted_through_the_command(
 
 
 def test_a_reboot_command_that_reboots_nothing_fails_the_rules_that_need_a_reboot(tmp_path):
+    # `protocol check --reboot true`: the command's own reboot runner, on the reboot rules
+    from tensegrity.cli.protocol import _shell_reboot
+    from tensegrity.link import conformance
+
     with _signed_tcp_board(tmp_path) as (url, keyfile, _):
-        p = check(url, "--key", str(keyfile), "--reboot", "true")
-    assert p.returncode == 1, p.stdout + p.stderr
-    for name in ("reboot.floor", "reboot.first_seq"):
-        assert f"FAIL  {name}" in p.stdout, p.stdout
-    assert "the board did not reboot: its uptime went on" in p.stdout, p.stdout
-    assert "all rules run passed" not in p.stdout
+        results = list(
+            conformance.check(
+                url,
+                keys.read_key(keyfile),
+                reboot=_shell_reboot("true"),
+                only=lambda r: r.key.startswith("reboot."),
+            )
+        )
+    lines = "\n".join(r.line() for r in results)
+    assert [r.rule.split(":")[0] for r in results[1:]] == ["reboot.floor", "reboot.first_seq"]
+    assert not any(r.passed for r in results[1:]), lines
+    assert lines.count("the board did not reboot: its uptime went on") == 2, lines
 
 
 def test_an_unexpected_error_fails_its_rule_with_the_frames_and_the_next_rule_runs(tmp_path):

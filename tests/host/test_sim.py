@@ -180,27 +180,34 @@ def test_record_samples_imu_and_markers_at_the_firmware_rate(intact):
 
 
 def test_calibration_runs_exactly_its_budget_and_continues_from_its_journal(tmp_path):
+    # the journal and its resume do not depend on the model: v2's candidates cost 0.6 of v3's
+    # (its 1-ms step), and v3's own calibration journals replay in test_sim_v3.py
+    from functools import partial
+
     from tensegrity.sim.calibrate import calibrate_to_file
 
     gaits = np.array([[0.05, 1.0, 0.05], [0.0, 0.0, 1.0]])
+    calibrate = partial(calibrate_to_file, gaits=gaits, model="v2")
     seen = []
     path = tmp_path / "cal.jsonl"
-    calibrate_to_file(path, 2, 1, on_score=lambda s, r: seen.append(r), gaits=gaits)
+    calibrate(path, 2, 1, on_score=lambda s, r: seen.append(r))
     assert seen == [False, False] and len(path.read_text().splitlines()) == 2
     seen.clear()
-    best = calibrate_to_file(path, 3, 1, on_score=lambda s, r: seen.append(r), gaits=gaits)
+    best = calibrate(path, 3, 1, on_score=lambda s, r: seen.append(r))
     assert seen == [True, True, False] and len(path.read_text().splitlines()) == 3
-    whole = calibrate_to_file(tmp_path / "whole.jsonl", 3, 1, gaits=gaits)
+    whole = calibrate(tmp_path / "whole.jsonl", 3, 1)
     assert best == whole
     with pytest.raises(Exception, match="scored on 1 seeds, not 2"):
-        calibrate_to_file(path, 4, 2, gaits=gaits)
+        calibrate(path, 4, 2)
+    with pytest.raises(Exception, match="a candidate of model v2, not v3"):
+        calibrate_to_file(path, 4, 1, gaits=gaits, model="v3")
     # another search seed: another search, journaled as such, that cannot continue this one
     other = tmp_path / "other.jsonl"
-    calibrate_to_file(other, 2, 1, gaits=gaits, search_seed=1)
+    calibrate(other, 2, 1, search_seed=1)
     first = [json.loads(x.read_text().splitlines()[0]) for x in (path, other)]
     assert first[1]["search_seed"] == 1 and first[0]["params"] != first[1]["params"]
     with pytest.raises(Exception, match="not the one this search asks for"):
-        calibrate_to_file(other, 3, 1, gaits=gaits)
+        calibrate(other, 3, 1)
 
 
 def test_model_v2_defaults_are_a_journaled_candidate_within_the_physical_limits():

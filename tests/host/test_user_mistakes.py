@@ -178,6 +178,41 @@ def test_folders_that_may_not_be_read_or_written_are_said_as_for_any_user(tmp_pa
     assert not list(readonly.iterdir()) and not list(closed.iterdir())
 
 
+def test_a_run_that_may_not_be_written_is_not_resumed(tmp_path):
+    out = tmp_path / "r"
+    args = ("--robot", "function:corners", "--trials", "2", "--no-plot", "--quiet")
+    assert cli("learn", *args, "--out", str(out)).returncode == 0
+    out.chmod(0o555)
+    try:
+        p = cli("learn", "--resume", str(out), "--trials", "3", prefix=AS_USER)
+        assert one_error_line(p) and f"{out} cannot be written (permission denied)" in p.stderr
+        check = cli("journal", "check", str(out), prefix=AS_USER)  # reading it still works
+        assert check.returncode == 0 and "no problems" in check.stdout, check.stdout
+    finally:
+        out.chmod(0o755)
+    assert len((out / "trials.jsonl").read_text().splitlines()) == 2
+
+
+def test_key_and_board_config_files_that_cannot_be_used_say_why(tmp_path):
+    raw = tmp_path / "raw.key"
+    raw.write_bytes(bytes(range(200, 232)))  # 32 raw bytes, not the key file's hex text
+    raw.chmod(0o600)
+    url = "socket://127.0.0.1:1"
+    for key, words in [
+        (raw, "does not hold a key: a key file is 64 hex digits on one line"),
+        (tmp_path / "none.key", "there is no key file"),
+    ]:
+        p = cli("protocol", "check", "--port", url, "--key", str(key))
+        assert one_error_line(p) and words in p.stderr, p.stderr
+    (tmp_path / "bad.json").write_text("{bad")
+    for config, words in [
+        (tmp_path / "bad.json", "is not JSON"),
+        (tmp_path / "none.json", "there is no board config"),
+    ]:
+        p = cli("flash", "--port", str(tmp_path / "tty"), "--config", str(config))
+        assert one_error_line(p) and words in p.stderr and "[Errno" not in p.stderr, p.stderr
+
+
 def test_sim_board_camera_with_a_toml_in_no_folder_is_said_at_once(tmp_path):
     p = cli("sim", "board", "--camera", "--toml", "nodir/board.toml", cwd=tmp_path)
     assert one_error_line(p) and "--toml nodir/board.toml: the folder nodir" in p.stderr, p.stderr

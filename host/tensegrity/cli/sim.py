@@ -214,6 +214,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             f"--resume: there is no calibration to continue in {args.out}; without --resume "
             "a new one starts there"
         )
+    if not args.out.exists():
+        writable_file(args.out, "--out")  # before the first candidate's minutes, not after
     best = calibrate_to_file(
         args.out,
         args.evaluations,

@@ -100,8 +100,12 @@ def board_config(board: str | None, config_file: Path | None) -> dict[str, objec
     if config_file is not None:
         try:
             cfg = json.loads(Path(config_file).read_text(encoding="utf-8"))
-        except (OSError, ValueError) as e:
-            raise FlashError(f"cannot read the board config {config_file}: {e}") from e
+        except FileNotFoundError:
+            raise FlashError(f"there is no board config {config_file}") from None
+        except OSError as e:
+            raise FlashError(f"cannot read the board config {config_file}: {e.strerror}") from None
+        except ValueError as e:
+            raise FlashError(f"the board config {config_file} is not JSON: {e}") from None
         if not isinstance(cfg, dict):
             raise FlashError(f"{config_file} must hold a JSON object")
     if board is not None:

@@ -69,6 +69,14 @@ class Journal:
     def open(cls, path: str | os.PathLike[str]) -> Journal:
         p = Path(path)
         info = read_info(p)
+        trials = p / TRIALS_FILE
+        if not os.access(p, os.W_OK | os.X_OK) or (
+            trials.exists() and not os.access(trials, os.W_OK)
+        ):
+            raise JournalError(
+                f"{p} cannot be written (permission denied): a run continues in its own "
+                "directory; copy it somewhere writable and resume the copy"
+            )
         lock = DirectoryLock(p)
         lock.acquire()
         try:

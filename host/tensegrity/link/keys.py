@@ -40,8 +40,15 @@ def read_key(path: Path) -> bytes:
     try:
         mode = path.stat().st_mode
         text = path.read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError) as e:
-        raise KeyFileError(f"cannot read the key file {path}: {e}") from e
+    except FileNotFoundError:
+        raise KeyFileError(f"there is no key file {path}") from None
+    except OSError as e:
+        raise KeyFileError(f"cannot read the key file {path}: {e.strerror or e}") from None
+    except UnicodeDecodeError:  # raw bytes: a key copied from the board's file, say
+        raise KeyFileError(
+            f"{path} does not hold a key: a key file is {2 * KEY_LEN} hex digits on one line "
+            f"(text), not raw bytes"
+        ) from None
     if os.name == "posix" and mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise KeyFileError(
             f"the key file {path} may be read by other users (mode {stat.S_IMODE(mode):o}): "
