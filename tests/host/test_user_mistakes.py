@@ -409,3 +409,40 @@ def test_a_silent_world_is_a_clear_tracking_lost_not_a_socket_timeout():
         client.close()
     finally:
         server.close()
+
+
+def test_a_world_behind_real_time_drives_the_motors_as_they_were_driven_then(
+    tmp_path, monkeypatch
+):
+    """The physics steps to now with each motor drive applied from the moment the firmware
+    set it: caught up in one go, after the gait was over (a machine too busy to step it in
+    time), the robot moves exactly, bit for bit, as when stepped along with the wall clock."""
+    import types
+
+    import numpy as np
+    from tensegrity.sim import board as board_mod
+
+    from tests.firmware.virtual import make_root
+
+    clock = [1000.0]
+    fake = types.SimpleNamespace(monotonic=lambda: clock[0], sleep=lambda s: None)
+    monkeypatch.setattr(board_mod, "time", fake)
+    starts, ends = [], []
+    for pieces in (1, 12):
+        clock[0] = 1000.0
+        board = board_mod.SimBoard(make_root(tmp_path / f"b{pieces}", "tinypico"), seed=4)
+        try:
+            board.place(1)  # the clock starts at 1000
+            starts.append(board.sim.markers())
+            board._drive_t += [1000.2, 1000.9]  # the firmware's pin changes, as recorded
+            board._drive += [(1.0, -1.0, 0.5), (0.0, 0.0, 0.0)]
+            for k in range(1, pieces + 1):
+                clock[0] = 1000.0 + 1.2 * k / pieces
+                board.advance()
+            ends.append(board.sim.markers())
+        finally:
+            board.close()
+    np.testing.assert_array_equal(starts[0], starts[1])
+    np.testing.assert_array_equal(ends[0], ends[1])
+    shift = np.linalg.norm(ends[0][:, :2].mean(0) - starts[0][:, :2].mean(0))
+    assert shift > 1e-3  # the 0.7-s gait moved the robot (m)

@@ -21,6 +21,7 @@ line {"wait": true, "lag_s": S} before the answer.
 
 from __future__ import annotations
 
+import bisect
 import json
 import logging
 import math
@@ -38,6 +39,9 @@ G = 9.80665
 log = logging.getLogger(__name__)
 
 
+_COUNT = threading.Lock()  # guards FairLock's count of waiters
+
+
 class FairLock:
     """A re-entrant lock that a thread holding it briefly, again and again, hands over: the
     stepping loop takes it for each 1-ms chunk of physics, and without `yield_to_waiters`
@@ -47,16 +51,17 @@ class FairLock:
 
     def __init__(self) -> None:
         self._lock = threading.RLock()
-        self._count = threading.Lock()
         self._waiting = 0
 
     def __enter__(self) -> FairLock:
-        with self._count:
+        if self._lock.acquire(blocking=False):  # the common case: nobody holds it
+            return self
+        with _COUNT:
             self._waiting += 1
         try:
             self._lock.acquire()
         finally:
-            with self._count:
+            with _COUNT:
                 self._waiting -= 1
         return self
 
@@ -93,6 +98,9 @@ class SimBoard(VirtualBoard):
         self._reference = self.sim.markers()
         self._v2 = getattr(self.sim.params, "model", "v1") != "v1"  # v2 and v3
         imu = Mpu6050(seed=seed, sample=self._imu_sample)
+        #: the motors' drives as the firmware set them: (time.monotonic(), drives), in order
+        self._drive_t: list[float] = [-math.inf]
+        self._drive: list[tuple[float, ...]] = [(0.0, 0.0, 0.0)]
         super().__init__(root, board, imu=imu, **kwargs)
         self.world = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.world.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -121,15 +129,27 @@ class SimBoard(VirtualBoard):
             target = self._sim_start + (time.monotonic() - self._sim_t0)
             return max(0.0, target - float(self.sim.data.time))
 
-    def advance(self, budget_s: float | None = None, on_wait=None) -> None:
-        """Run the physics up to now, with the motors at what the firmware drives them.
+    def _record(self, kind: str, pin: int = -1, value: float = 0.0, extra: str = "") -> None:
+        """Every pin change the firmware makes is recorded (VirtualBoard); the motors' drive
+        after it, with the time, too: the physics applies each drive from the moment it was
+        set, however late it steps there."""
+        super()._record(kind, pin, value, extra)
+        drive = tuple(self.motor_drive())
+        if drive != self._drive[-1]:  # the drive first: a reader goes by the times' length
+            self._drive.append(drive)
+            self._drive_t.append(time.monotonic())
 
-        In 1-ms chunks, each with the lock held, so that a request (placing the robot, a
-        frame of the camera) waits for one chunk, never for the whole catch-up of a physics
-        that fell behind on a busy machine. `budget_s`: give up after this much wall time (a
-        sensor read takes the newest state there is, as a chip would, rather than stall the
-        firmware); `on_wait(lag_s)`: called about once a second while catching up takes
-        longer. One thread steps at a time; a second one waits for it, then goes on to now."""
+    def advance(self, budget_s: float | None = None, on_wait=None) -> None:
+        """Run the physics up to now, with the motors driven as the firmware drove them at
+        each moment (from the record of its pin changes, so a physics that fell behind the
+        wall clock on a busy machine is late, never wrong).
+
+        In slices of ten 1-ms chunks, each slice with the lock held, so that a request
+        (placing the robot, a frame of the camera) waits for one slice, never for the whole
+        catch-up. `budget_s`: give up after this much wall time (a sensor read takes the
+        newest state there is, as a chip would, rather than stall the firmware);
+        `on_wait(lag_s)`: called about once a second while catching up takes longer. One
+        thread steps at a time; a second one waits for it, then goes on to now."""
         t0 = time.monotonic()
         told = t0
         while True:  # another thread may be catching up: wait for it, or for the budget
@@ -145,8 +165,10 @@ class SimBoard(VirtualBoard):
             with self.sim_lock:
                 placed = self._placed
                 target = self._sim_start + (time.monotonic() - self._sim_t0)
-            dt = self.sim.params.timestep
-            stepped, began = 0, time.monotonic()
+            sim, data = self.sim, self.sim.data
+            dt = sim.params.timestep
+            scale = getattr(sim, "_omega_trial", sim._omega)
+            stepped, work = 0, 0.0  # steps taken, and the wall time spent taking them
             # in 1-ms steps, each fed to the MPU-6050's low-pass filter as its internal
             # 1-kHz sampling sees the motion (the vibration is 150-230 Hz)
             chunk = max(1, round(0.001 / dt))
@@ -154,28 +176,39 @@ class SimBoard(VirtualBoard):
                 with self.sim_lock:
                     if self._placed != placed:  # the robot was put back: a new clock
                         return
-                    n = int((target - self.sim.data.time) / dt)
-                    if n <= 0:
-                        # slower than real time by this much while it stepped, if at all
-                        spent = time.monotonic() - began
-                        self.behind_s = max(self.behind_s, spent - stepped * dt)
-                        return
-                    k = min(chunk, n)
-                    drive = np.array(self.motor_drive(), dtype=float)
-                    scale = getattr(self.sim, "_omega_trial", self.sim._omega)
-                    self.sim.data.ctrl[:3] = drive * scale
-                    self.sim._steps(k, last=True)  # the sensors in the step read only
-                    acc, gyro = self.sim.imu()
-                    self.imu.feed(k * dt, acc / G, np.degrees(gyro))
-                    stepped += k
+                    began = time.monotonic()
+                    wall = self._sim_t0 - self._sim_start  # wall time = sim time + this
+                    for _ in range(10):
+                        n = int((target - data.time) / dt)
+                        if n <= 0:
+                            break
+                        # the drive at this step; a chunk ends where the drive next changes,
+                        # so each change starts at the same step however the time is sliced
+                        t = wall + float(data.time)
+                        i = bisect.bisect_right(self._drive_t, t) - 1
+                        k = min(chunk, n)
+                        if i + 1 < len(self._drive_t):
+                            k = min(k, max(1, math.ceil((self._drive_t[i + 1] - t) / dt - 1e-9)))
+                        data.ctrl[:3] = np.multiply(self._drive[i], scale)
+                        sim._steps(k, last=True)  # the sensors in the step read only
+                        acc, gyro = sim.imu()
+                        self.imu.feed(k * dt, acc / G, np.degrees(gyro))
+                        stepped += k
+                    else:
+                        n = 1
+                    work += time.monotonic() - began
+                if n <= 0:
+                    # slower than real time by this much while it stepped, if at all (the
+                    # time a place or a camera frame held the lock is not the physics')
+                    self.behind_s = max(self.behind_s, work - stepped * dt)
+                    return
                 self.sim_lock.yield_to_waiters()
                 now = time.monotonic()
-                lag = (self._sim_start + (now - self._sim_t0)) - float(self.sim.data.time)
                 if budget_s is not None and now - t0 > budget_s:
                     return
                 if on_wait is not None and now - told > 1.0:
                     told = now
-                    on_wait(lag)
+                    on_wait(self._sim_start + (now - self._sim_t0) - float(data.time))
         finally:
             self._stepping.release()
 
@@ -217,6 +250,10 @@ class SimBoard(VirtualBoard):
             self._sim_t0 = time.monotonic()
             self._sim_start = float(self.sim.data.time)
             self._placed += 1
+            # the physics never steps before now again: the drives before it are done with
+            i = bisect.bisect_right(self._drive_t, self._sim_t0) - 1
+            self._drive_t[: i + 1] = [-math.inf]
+            del self._drive[:i]
 
     def state(self) -> dict[str, Any]:
         self.advance(budget_s=0.05)
