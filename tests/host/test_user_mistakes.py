@@ -411,9 +411,7 @@ def test_a_silent_world_is_a_clear_tracking_lost_not_a_socket_timeout():
         server.close()
 
 
-def test_a_world_behind_real_time_drives_the_motors_as_they_were_driven_then(
-    tmp_path, monkeypatch
-):
+def test_a_world_behind_real_time_drives_the_motors_as_they_were_driven_then(tmp_path, monkeypatch):
     """The physics steps to now with each motor drive applied from the moment the firmware
     set it: caught up in one go, after the gait was over (a machine too busy to step it in
     time), the robot moves exactly, bit for bit, as when stepped along with the wall clock."""
