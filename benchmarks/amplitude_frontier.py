@@ -122,6 +122,19 @@ def in_bands(fig: dict[str, float]) -> bool:
     return not fig.get("diverged") and all(fig[k] >= low for k, low in LOW.items())
 
 
+def same_candidate(row: dict, values: dict[str, float]) -> bool:
+    """Whether a journal line holds these parameter values. Equal to 1e-12, not bit for bit:
+    numpy's exp and CMA-ES's linear algebra take other SIMD paths on another CPU and differ
+    there in the last bit, and a journal written on one machine must replay on every other."""
+    params = row.get("params")
+    if not isinstance(params, dict) or params.keys() != values.keys():
+        return False
+    return all(
+        isinstance(params[k], (int, float)) and math.isclose(params[k], v, rel_tol=1e-12)
+        for k, v in values.items()
+    )
+
+
 def search(args, mapper) -> list[dict]:
     import cma
 
@@ -170,7 +183,7 @@ def search(args, mapper) -> list[dict]:
             for k, v in enumerate(values):
                 n = len(rows) + k
                 if n < len(done):
-                    if done[n].get("params") != v or done[n].get("settings") != settings(args):
+                    if not same_candidate(done[n], v) or done[n].get("settings") != settings(args):
                         sys.exit(
                             f"{args.journal} line {n + 1} is not the candidate this search asks "
                             "for: it was written with other settings; name another journal"

@@ -2,6 +2,7 @@
 physical limits, journaled so that it replays, and its journals in docs/calibration."""
 
 import json
+import math
 import shutil
 import sys
 from pathlib import Path
@@ -102,3 +103,23 @@ def test_the_v3_frontier_journals_replay_as_the_searches_docs_name(
     assert len(rows) == 120 and {r["settings"]["search_seed"] for r in rows} == {search}
     out = capsys.readouterr().out
     assert "120 candidates (2 seeds x 6 random gaits each)" in out
+
+
+def test_a_journal_from_another_cpu_replays_where_its_values_differ_in_the_last_bit(tmp_path):
+    # numpy's exp takes another SIMD path on another CPU: the same candidate, 1 ulp apart
+    journal = tmp_path / "f.jsonl"
+    args = ["--evaluations", "2", *TINY, "--journal", str(journal), "--validate", "0"]
+    assert frontier.main(args) == 0
+    rows = [json.loads(x) for x in journal.read_text().splitlines()]
+    for row in rows:
+        row["params"] = {k: math.nextafter(v, math.inf) for k, v in row["params"].items()}
+    journal.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(frontier, "amplitude", _no_simulation)
+        mp.setattr(frontier, "statics", _no_simulation)
+        assert frontier.main([*args, "--resume"]) == 0
+    # a value that differs by more is another candidate
+    rows[0]["params"] = {k: v * 1.001 for k, v in rows[0]["params"].items()}
+    journal.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    with pytest.raises(SystemExit, match="line 1 is not the candidate"):
+        frontier.main([*args, "--resume"])
