@@ -278,7 +278,7 @@ def report(args, mapper) -> None:
 
 
 def main(argv=None) -> int:
-    from multiprocessing import Pool
+    import multiprocessing
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default=DEFAULT_MODEL, choices=MODELS[1:])
@@ -326,12 +326,14 @@ def main(argv=None) -> int:
     if args.popsize < 2 or args.validate < 0:
         ap.error("--popsize must be >= 2 and --validate >= 0")
 
-    pool = Pool(args.jobs) if args.jobs > 1 else None
-    try:
-        report(args, pool.map if pool else lambda f, xs: list(map(f, xs)))
-    finally:
-        if pool:
-            pool.close()
+    if args.jobs == 1:
+        report(args, lambda f, xs: list(map(f, xs)))
+        return 0
+    # spawned, not forked: a fork of a process with threads (a test runner's, a GUI's) can
+    # deadlock in the child on a lock another thread held, and a forked child keeps every
+    # pipe its parent had open (a subprocess then never sees its stdin close)
+    with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
+        report(args, pool.map)
     return 0
 
 

@@ -79,7 +79,15 @@ class MicroPythonCodec:
     def close(self) -> None:
         if self.proc.stdin:
             self.proc.stdin.close()
-        self.proc.wait(timeout=scaled(10))
+        try:
+            self.proc.wait(timeout=scaled(10))
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise AssertionError(
+                "the MicroPython codec did not see its stdin close: a process forked from "
+                "this one (a multiprocessing fork) still holds the pipe open"
+            ) from None
 
 
 @pytest.fixture(scope="session")
