@@ -56,6 +56,18 @@ class TrialResult:
                 raise TrialError(f"{key} must be finite and >= 0, got {value!r}")
 
 
+@dataclass(frozen=True)
+class FunctionValue(TrialResult):
+    """A test function's value in a speed's place. Not clipped at 0: most test functions
+    (Branin, Levy, Ackley, Rosenbrock, far) are negative over much of the cube or all of it,
+    and a benchmark must learn from the function itself."""
+
+    def __post_init__(self) -> None:
+        for key in ("speed_cm_s", "distance_cm", "duration_s"):
+            if not math.isfinite(getattr(self, key)):
+                raise TrialError(f"{key} must be finite, got {getattr(self, key)!r}")
+
+
 class StrikeRule:
     """The authors' yaw rule: stop after more than `max_strikes` net samples over the limit."""
 
@@ -127,10 +139,8 @@ class FunctionTrials:
         self.name = f"function:{function}"
 
     def run(self, x: np.ndarray, attempt: int) -> TrialResult:
-        speed = float(self.function.fn(np.asarray(x, dtype=float))[0])
-        # Hartmann-3 is positive; clip anyway: a speed is never negative
-        speed = max(speed, 0.0)
-        return TrialResult(speed, speed * TRIAL_S, TRIAL_S, False)
+        value = float(self.function.fn(np.asarray(x, dtype=float))[0])
+        return FunctionValue(value, value * TRIAL_S, TRIAL_S, False)
 
     def close(self) -> None:
         pass

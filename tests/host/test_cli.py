@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tensegrity.cli.main import main
 
@@ -709,3 +710,36 @@ def test_physics_runs_with_no_gl_library_and_rendering_says_what_to_install(tmp_
         p.returncode == 1 and "offscreen rendering with MUJOCO_GL=egl is not possible" in p.stderr
     )
     assert "apt install libegl1" in p.stderr and p.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "name", ["hartmann3", "corners", "branin", "ackley3", "rosenbrock3", "levy3", "far"]
+)
+def test_each_function_robot_gives_the_functions_own_values(tmp_path, name):
+    # negative values included: Branin and Levy are negative everywhere, `far` near the corners
+    from tensegrity.learn.functions import get_function
+
+    out = tmp_path / "r"
+    argv = [
+        "learn",
+        "--robot",
+        f"function:{name}",
+        "--algorithm",
+        "random",
+        "--trials",
+        "6",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--no-plot",
+        "--quiet",
+    ]
+    assert main(argv) == 0
+    rows = trials(out)
+    fn = get_function(name).fn
+    assert len(rows) == 6
+    for row in rows:
+        assert row["speed_cm_s"] == pytest.approx(float(fn(np.array(row["x"]))[0]), rel=1e-12)
+    if name in ("branin", "levy3"):
+        assert all(row["speed_cm_s"] < 0 for row in rows)
