@@ -486,7 +486,11 @@ def test_modern_models_the_warped_values_and_the_paper_profiles_the_raw_ones():
         for x in X:
             opt.tell(x, float(f(x[None])[0]))
         y = opt.y * get_profile(profile).y_scale
-        np.testing.assert_array_equal(opt.model().y, compress_low_tail(y) if warped else y)
+        model = opt.model()
+        if warped:  # and divided by their spread: the fitted profiles' model has no unit
+            np.testing.assert_allclose(model.y * opt.model_scale, compress_low_tail(y), 1e-14)
+        else:
+            np.testing.assert_array_equal(model.y, y)
 
 
 def test_two_terrible_trials_do_not_blur_the_top_of_the_model():
@@ -512,3 +516,26 @@ def test_an_exact_function_s_best_gait_is_not_measured_again_and_again():
 
     counts = Counter(tuple(np.round(x, 6)) for x in opt.X)
     assert max(counts.values()) <= 2 and opt.y.max() > 9.9  # and a good corner found
+
+
+@pytest.mark.parametrize("algorithm", ["bo", "bo-prior"])
+@pytest.mark.parametrize("function", ["corners", "hartmann3"])
+def test_the_modern_profile_gives_the_same_gaits_in_any_unit(algorithm, function):
+    # an absolute variance floor pinned the kernel at 535x the data's variance in values
+    # around 1e-3: the run reached 0.30 of the optimum, against 0.99 in cm/s
+    fn = get_function(function).fn
+    runs = {}
+    for unit in (1.0, 1e-3, 10.0, 1e3):
+        opt = make_optimizer(algorithm, get_profile("modern"), 2)
+        for _ in range(24):
+            x = opt.ask()
+            opt.tell(x, unit * float(fn(x[None])[0]))
+        runs[unit] = opt
+    ref = runs[1.0]
+    for unit, opt in runs.items():
+        # the same gaits to the acquisition maximiser's tolerance (its L-BFGS-B stops within
+        # about 1e-5 of the optimum, and rounding in the data moves where)
+        assert np.abs(opt.X - ref.X).max() < 1e-2, unit
+        assert opt.y.max() / unit == pytest.approx(ref.y.max(), rel=1e-3)
+        if algorithm == "bo-prior":
+            assert opt.prior_weights[0] == pytest.approx(ref.prior_weights[0], rel=1e-3, abs=1e-6)

@@ -8,7 +8,7 @@ from scipy.linalg import cho_solve, cholesky
 from scipy.optimize import minimize
 
 from .gp import KERNELS, SQRT5, MeanFunction, SquaredExponential
-from .means import weight_prior
+from .means import reference_weight, weight_prior
 
 #: observations before hyperparameters are fitted (fewer: the profile's fixed values)
 MIN_FIT = 5
@@ -30,8 +30,10 @@ def refit_point(n: int) -> int:
         s = nxt
 
 
-#: the smallest signal variance scale, model units squared ((0.033 cm/s)^2 on speed): below
-#: it, residuals that are all alike would pin the variance near 0 and stop all exploration
+#: the smallest signal variance scale, in the units of the data the fit is given (the
+#: optimiser gives data divided by their own spread, so this is a millionth of their variance):
+#: below it, residuals that are all alike would pin the variance near 0 and stop all
+#: exploration
 VARIANCE_FLOOR = 1e-6
 
 
@@ -53,12 +55,14 @@ def fit_hyperparameters(
     """
     d = X.shape[1]
     m = mean(X)
-    r = y - m
+    # with the weights fitted, the residuals' scale is taken around the prior at the weight
+    # that gives it the data's spread (weight_prior's mean): the same in any unit
+    r = y - (reference_weight(y, m) * m if fit_mean_weights else m)
     v0 = max(float(np.mean(r**2)), float(np.var(y)), VARIANCE_FLOOR)
     lo = np.r_[np.full(d, np.log(0.05)), np.log(v0 * 1e-2), np.log(v0 * 1e-6)]
     hi = np.r_[np.full(d, np.log(2.0)), np.log(v0 * 1e2), np.log(v0)]
     H = np.column_stack([m, np.ones_like(m)]) if fit_mean_weights else None
-    prior = weight_prior(y, m) if fit_mean_weights else None
+    prior = weight_prior(y, m, relative=True) if fit_mean_weights else None
 
     def unpack(theta: np.ndarray) -> tuple[SquaredExponential, float]:
         return KERNELS[kind](np.exp(theta[:d]), float(np.exp(theta[d]))), float(

@@ -150,18 +150,45 @@ class WeightedMean:
 WEIGHT_PRIOR_SD = 1.0
 
 
-def weight_prior(y: np.ndarray, base_at_X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def reference_weight(y: np.ndarray, base_at_X: np.ndarray) -> float:
+    """The weight that gives the prior the data's spread: std(y) / std(base) (their largest
+    magnitudes where either has no spread; 1 where either is all 0). A weight measured against
+    it means the same in every unit of the data."""
+    for spread in (np.std, lambda v: np.max(np.abs(v))):
+        sy, sb = float(spread(y)), float(spread(base_at_X))
+        if sy > 0 and sb > 0 and np.isfinite(sy / sb):
+            # bounded so that its square is finite: a prior 1e150 times off the data is
+            # no information either way
+            return min(max(sy / sb, 1e-150), 1e150)
+    return 1.0
+
+
+def weight_prior(
+    y: np.ndarray, base_at_X: np.ndarray, relative: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Prior mean and variances of (weight, offset) for data y: the offset's scale follows the
-    data's (a landscape in other units, another level), never below 1e-3."""
-    scale = max(float(np.sqrt(np.mean((y - base_at_X) ** 2))), float(np.std(y)), 1e-3)
-    return np.array([1.0, 0.0]), np.array([WEIGHT_PRIOR_SD**2, (2.0 * scale) ** 2])
+    data's (a landscape in other units, another level), never below 1e-3 of the data's. With
+    `relative`, the weight's too: the prior's shape is trusted at the data's spread
+    (reference_weight), whatever the data's unit; otherwise at the prior's own values."""
+    w = reference_weight(y, base_at_X) if relative else 1.0
+    top = float(np.max(np.abs(y))) if len(y) else 0.0
+    scale = max(
+        float(np.sqrt(np.mean((y - w * base_at_X) ** 2))),
+        float(np.std(y)),
+        1e-3 * top if relative else 1e-3,
+    )
+    if not scale > 0:
+        scale = 1e-3
+    return np.array([w, 0.0]), np.array([(WEIGHT_PRIOR_SD * w) ** 2, (2.0 * scale) ** 2])
 
 
-def fit_weights(Kinv_apply, y: np.ndarray, base_at_X: np.ndarray) -> tuple[float, float]:
+def fit_weights(
+    Kinv_apply, y: np.ndarray, base_at_X: np.ndarray, relative: bool = False
+) -> tuple[float, float]:
     """MAP (weight, offset) of y ~ N(weight * base(X) + offset, K), with weight_prior:
     (H^T K^-1 H + B^-1)^-1 (H^T K^-1 y + B^-1 b) (Rasmussen and Williams 2006, 2.7)."""
     H = np.column_stack([base_at_X, np.ones_like(base_at_X)])
-    b, B = weight_prior(y, base_at_X)
+    b, B = weight_prior(y, base_at_X, relative)
     KiH = Kinv_apply(H)
     A = H.T @ KiH + np.diag(1.0 / B)
     rhs = KiH.T @ y + b / B

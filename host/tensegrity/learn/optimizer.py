@@ -28,6 +28,7 @@ from .means import (
     corner_points,
     corner_prior,
     fit_weights,
+    reference_weight,
 )
 from .profiles import ALGORITHMS, Profile
 
@@ -237,7 +238,16 @@ class BayesOpt(_AskTell):
         X = self.X
         raw = self.y * p.y_scale
         y = compress_low_tail(raw) if p.warp_low_tail else raw
-        scale = data_scale(y)
+        # fitted profiles work on the data divided by their own spread (that of the data the
+        # kernel was fitted on: constant between refits), so that no floor, jitter or
+        # tolerance below is absolute: the same landscape in any unit gives the same gaits.
+        # The fixed profiles' numbers are in metres per trial (the paper's), as they are.
+        unitless = p.fit_hyperparameters and len(y) >= 1
+        if unitless:
+            s = refit_point(len(y)) if len(y) >= MIN_FIT else len(y)
+            scale = unit_scale(compress_low_tail(raw[:s]) if p.warp_low_tail else raw[:s])
+        else:
+            scale = data_scale(y)
         self.model_scale = scale
         if scale != 1.0:
             y = y / scale
@@ -250,6 +260,11 @@ class BayesOpt(_AskTell):
             mean = WeightedMean(mean, 1.0 / scale)  # the prior in the data's units
         kernel = KERNELS[p.kernel](p.length_scale, p.signal_var)
         noise = p.noise_var
+        if unitless:
+            # before a fit: the profile's variance taken as the data's spread, its noise in
+            # the same proportion
+            kernel = KERNELS[p.kernel](p.length_scale, 1.0)
+            noise = p.noise_var / p.signal_var
         weighted = self._fit_weights and prior and len(y) >= 2
         if p.fit_hyperparameters and len(y) >= MIN_FIT:
             s = refit_point(len(y))
@@ -269,7 +284,7 @@ class BayesOpt(_AskTell):
                 kernel, noise, weights = fitted
                 if weights is not None and s == len(y):
                     mean = WeightedMean(mean, *weights)
-                    self.prior_weights = weights
+                    self._set_prior_weights(weights, y, mean.base(X), unitless)
                     return GaussianProcess(kernel, mean, noise, p.jitter).fit(X, y)
                 if weights is None:
                     return GaussianProcess(kernel, mean, noise, p.jitter).fit(X, y)
@@ -278,11 +293,20 @@ class BayesOpt(_AskTell):
             K = kernel(X, X)
             K[np.diag_indices_from(K)] += noise + p.jitter
             L = cholesky(K, lower=True, check_finite=False)
-            weights = fit_weights(lambda B: cho_solve((L, True), B, check_finite=False), y, mean(X))
+            base = mean(X)
+            weights = fit_weights(
+                lambda B: cho_solve((L, True), B, check_finite=False), y, base, unitless
+            )
             mean = WeightedMean(mean, *weights)
-            self.prior_weights = weights
+            self._set_prior_weights(weights, y, base, unitless)
             return GaussianProcess(kernel, mean, noise, p.jitter).fit(X, y, L)
         return GaussianProcess(kernel, mean, noise, p.jitter).fit(X, y)
+
+    def _set_prior_weights(self, weights, y, base, relative: bool) -> None:
+        """prior_weights: the fitted weight (for fitted profiles, against the weight that
+        gives the prior the data's spread: the same in any unit) and offset."""
+        w = reference_weight(y, base) if relative else 1.0
+        self.prior_weights = (weights[0] / w, weights[1])
 
     def acquisition(self, gp: GaussianProcess | None = None) -> UCB:
         gp = self.model() if gp is None else gp
@@ -389,6 +413,18 @@ def compress_low_tail(y: np.ndarray) -> np.ndarray:
     low = out < m
     out[low] = m - s * np.log1p((m - out[low]) / s)
     return out
+
+
+def unit_scale(y_model: np.ndarray) -> float:
+    """What a fitted model divides its data by: their standard deviation (their largest
+    magnitude if they are all alike, 1 if they are all 0). It is proportional to the data's
+    unit, so the model's data are the same in any unit, to rounding."""
+    pre = data_scale(y_model)  # a power of two: huge values do not overflow the variance
+    v = np.asarray(y_model, dtype=float) / pre
+    sd = float(np.std(v)) if len(v) else 0.0
+    if not sd > 0:
+        sd = float(np.max(np.abs(v))) if len(v) else 0.0
+    return sd * pre if sd > 0 else 1.0
 
 
 def data_scale(y_model: np.ndarray) -> float:
