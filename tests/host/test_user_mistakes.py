@@ -395,6 +395,45 @@ def test_a_world_that_fell_behind_places_at_once_and_says_how_far_behind_it_is(t
         board.close()
 
 
+def test_a_world_slower_than_real_time_still_answers_a_pose(tmp_path):
+    """A machine so busy that the physics runs at half real time (it fell behind and never
+    catches up): the physics thread, always behind, took its lock back before a waiting pose
+    woke, and the README's walkthrough waited 40 minutes for its first trial. The pose steps
+    the physics itself to the time it was asked for, so it comes in about twice the lag."""
+    from tensegrity.sim.board import SimBoard, WorldClient
+
+    from tests.firmware.virtual import make_root
+
+    board = SimBoard(make_root(tmp_path / "board", "tinypico"), "intact", seed=1)
+    dt = board.sim.params.timestep
+    steps = board.sim._steps
+
+    def slow_steps(k, **kw):  # each step takes its own time again in sleep: half real time
+        steps(k, **kw)
+        time.sleep(k * dt)
+
+    board.sim._steps = slow_steps
+    board._start_clock()
+    board._world_thread.start()
+    board._physics_thread.start()
+    try:
+        with board.sim_lock:
+            board._sim_t0 -= 3.0  # 3 s behind, and falling further behind
+        time.sleep(0.5)
+        client = WorldClient(f"tcp://127.0.0.1:{board.world_port}", on_wait=lambda lag: None)
+        t = time.monotonic()
+        pose = client.ask(op="pose")
+        took = time.monotonic() - t
+        assert "x_cm" in pose and pose["lag_s"] > 3.0
+        # twice the lag at the request (2.4 times measured at load 12), and what the
+        # request's own stepping costs; waiting for the physics thread's own catch-up first
+        # took 6.9 times the lag, or for ever
+        assert took < 3.5 * pose["lag_s"] + scaled(2.0), (took, pose["lag_s"])
+        client.close()
+    finally:
+        board.close()
+
+
 def test_a_silent_world_is_a_clear_tracking_lost_not_a_socket_timeout():
     from tensegrity.sim.board import WorldClient
     from tensegrity.trackers import TrackingLost

@@ -120,6 +120,11 @@ class SimBoard(VirtualBoard):
         #: the most the physics ran slower than the wall clock in one catch-up (0: it keeps up)
         self.behind_s = 0.0
         self._stepping = threading.Lock()  # one thread steps the physics at a time
+        #: requests (a pose) waiting to step the physics themselves: the background thread
+        #: hands over to them. Without it, on a machine too busy for the physics to keep up
+        #: with the wall clock, the background thread, always behind, took the lock back
+        #: each time before a waiting pose woke up, and the pose waited for ever
+        self._wanting = 0
         self._placed = 0  # how often the robot was put back (each starts a new clock)
 
     # physics on the wall clock
@@ -139,7 +144,9 @@ class SimBoard(VirtualBoard):
             self._drive.append(drive)
             self._drive_t.append(time.monotonic())
 
-    def advance(self, budget_s: float | None = None, on_wait=None) -> None:
+    def advance(
+        self, budget_s: float | None = None, on_wait=None, background: bool = False
+    ) -> None:
         """Run the physics up to now, with the motors driven as the firmware drove them at
         each moment (from the record of its pin changes, so a physics that fell behind the
         wall clock on a busy machine is late, never wrong).
@@ -149,18 +156,34 @@ class SimBoard(VirtualBoard):
         catch-up. `budget_s`: give up after this much wall time (a sensor read takes the
         newest state there is, as a chip would, rather than stall the firmware);
         `on_wait(lag_s)`: called about once a second while catching up takes longer. One
-        thread steps at a time; a second one waits for it, then goes on to now."""
+        thread steps at a time; a second one waits for it, then goes on to now, and the
+        `background` one (the physics thread) stops at its next slice for a request with no
+        budget (a pose), which then steps to its own now: the pose comes however far the
+        physics is behind."""
         t0 = time.monotonic()
         told = t0
-        while True:  # another thread may be catching up: wait for it, or for the budget
-            left = 1.0 if budget_s is None else min(1.0, budget_s - (time.monotonic() - t0))
-            if self._stepping.acquire(timeout=left) if left > 0 else self._stepping.acquire(False):
-                break
-            if budget_s is not None and time.monotonic() - t0 >= budget_s:
-                return
-            if on_wait is not None:
-                told = time.monotonic()
-                on_wait(self.lag_s())
+        wants = budget_s is None and not background
+        if wants:
+            with _COUNT:
+                self._wanting += 1
+        try:
+            while True:  # another thread may be catching up: wait for it, or for the budget
+                left = 1.0 if budget_s is None else min(1.0, budget_s - (time.monotonic() - t0))
+                if (
+                    self._stepping.acquire(timeout=left)
+                    if left > 0
+                    else self._stepping.acquire(False)
+                ):
+                    break
+                if budget_s is not None and time.monotonic() - t0 >= budget_s:
+                    return
+                if on_wait is not None:
+                    told = time.monotonic()
+                    on_wait(self.lag_s())
+        finally:
+            if wants:
+                with _COUNT:
+                    self._wanting -= 1
         try:
             with self.sim_lock:
                 placed = self._placed
@@ -206,6 +229,8 @@ class SimBoard(VirtualBoard):
                 now = time.monotonic()
                 if budget_s is not None and now - t0 > budget_s:
                     return
+                if background and self._wanting:
+                    return  # a pose waits: it steps on from here itself
                 if on_wait is not None and now - told > 1.0:
                     told = now
                     on_wait(self._sim_start + (now - self._sim_t0) - float(data.time))
@@ -214,7 +239,8 @@ class SimBoard(VirtualBoard):
 
     def _run_physics(self) -> None:
         while not self._stop.is_set():
-            self.advance()
+            if not self._wanting:
+                self.advance(background=True)
             time.sleep(0.005)
 
     def _imu_sample(self) -> tuple[np.ndarray, np.ndarray]:
