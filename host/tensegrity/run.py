@@ -144,7 +144,7 @@ class LearningRun:
             else self.prior.mean(get_profile(settings.profile)),
         )
         for record in journal.records:
-            self.optimizer.tell(np.array(record.x), record.value)
+            self.optimizer.tell(np.array(record.x), record.told)
         #: seconds spent choosing gaits, running trials and journaling them, in this process
         self.timings = {"suggest": 0.0, "trial": 0.0, "journal": 0.0}
 
@@ -292,6 +292,16 @@ class LearningRun:
             )
         else:
             status = self.operator.after_trial(trial, x, result)
+            error = None
+            if status == "kept" and opt.will_hold(x, result.speed_cm_s):
+                # far above every earlier trial: a tracker that jumped, a unit mistake, or
+                # a narrow peak; not data until its re-run agrees
+                status = "suspect"
+                top = float(opt.y.max())
+                error = (
+                    f"{result.speed_cm_s:.4g} cm/s is far above every earlier trial (best "
+                    f"{top:.4g}): held back, and the gait re-run"
+                )
             record = TrialRecord(
                 index,
                 trial,
@@ -302,13 +312,14 @@ class LearningRun:
                 result.stopped_on_yaw,
                 status,
                 _now(),
+                error=error,
             )
         t2 = time.perf_counter()
         self.timings["trial"] += t2 - t1
         self.journal.append(record)
         t3 = time.perf_counter()
         self.timings["journal"] += t3 - t2
-        opt.tell(x, record.value)
+        opt.tell(x, record.told)
         self.timings["suggest"] += time.perf_counter() - t3
         return record
 

@@ -743,3 +743,44 @@ def test_each_function_robot_gives_the_functions_own_values(tmp_path, name):
         assert row["speed_cm_s"] == pytest.approx(float(fn(np.array(row["x"]))[0]), rel=1e-12)
     if name in ("branin", "levy3"):
         assert all(row["speed_cm_s"] < 0 for row in rows)
+
+
+def test_a_glitch_is_held_back_flagged_in_the_journal_and_the_summary_and_resumes_alike(
+    tmp_path, monkeypatch, capsys
+):
+    # one reading of 1e6 cm/s (a tracker that jumped) must not steer the run
+    import tensegrity.run as run_module
+    from tensegrity.trial import FunctionTrials
+
+    class Glitching(FunctionTrials):
+        def run(self, x, attempt):
+            result = super().run(x, attempt)
+            if attempt == 5:
+                return type(result)(1e6, 3e6, result.duration_s, False)
+            return result
+
+    monkeypatch.setattr(
+        run_module, "open_trials", lambda robot, seed, model=None: Glitching("corners")
+    )
+    out = tmp_path / "r"
+    args = ["--robot", "function:corners", "--seed", "2", "--no-plot", "--out", str(out)]
+    assert main(["learn", *args, "--trials", "8"]) == 0
+    assert main(["learn", "--resume", str(out), "--trials", "16", "--no-plot"]) == 0
+    text = capsys.readouterr().out
+    rows = trials(out)
+    held = [r for r in rows if r["status"] == "suspect"]
+    assert len(held) == 1 and held[0]["speed_cm_s"] == 1e6 and held[0]["index"] == 5
+    assert "far above every earlier trial" in held[0]["error"]
+    # the same gait re-run next, and it is data; the run has 16 data trials in 17 attempts
+    assert rows[6]["x"] == held[0]["x"] and rows[6]["status"] == "kept"
+    assert sum(r["status"] == "kept" for r in rows) == 16 and len(rows) == 17
+    line = next(li for li in text.splitlines() if li.startswith("held back: "))
+    assert "1000000.00 cm/s, far above every other trial" in line and "not data (a glitch)" in line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["held_back"][0]["speed_cm_s"] == 1e6
+    assert summary["held_back"][0]["confirmed"] is False
+    assert summary["best_trial"]["speed_cm_s"] < 20 and summary["recommended"]["estimate_cm_s"] < 20
+    # the uninterrupted run gives the same trials
+    again = tmp_path / "again"
+    assert main(["learn", *args[:-1], str(again), "--trials", "16"]) == 0
+    assert [r["x"] for r in trials(again)] == [r["x"] for r in rows]

@@ -16,8 +16,9 @@ from tensegrity.sim.models import DEFAULT_MODEL
 
 
 def learn(algorithm, profile, fn, n=30, seed=0, **kw):
+    """n data trials (a value held back as far above the rest is re-measured: not a trial)."""
     opt = make_optimizer(algorithm, get_profile(profile), seed, **kw)
-    for _ in range(n):
+    while opt.n_observations < n:
         x = opt.ask()
         opt.tell(x, float(fn(x[None])[0]))
     return opt
@@ -90,7 +91,7 @@ def test_refits_are_spaced_and_a_rebuilt_optimizer_suggests_the_same():
     opt = learn("bo-prior", "modern", corners, n=23, seed=2)
     clone = make_optimizer("bo-prior", get_profile("modern"), 2)
     for x, y in zip(opt.X, opt.y, strict=True):
-        clone.tell(x, y)
+        clone.tell(x, y, judged=True)  # the data as data (the values held back are not)
     assert np.array_equal(clone.ask(), opt.ask())
 
 
@@ -539,3 +540,125 @@ def test_the_modern_profile_gives_the_same_gaits_in_any_unit(algorithm, function
         assert opt.y.max() / unit == pytest.approx(ref.y.max(), rel=1e-3)
         if algorithm == "bo-prior":
             assert opt.prior_weights[0] == pytest.approx(ref.prior_weights[0], rel=1e-3, abs=1e-6)
+
+
+def glitched(fn, at, value=1e6):
+    """fn's values, with one reading of `value` at attempt `at` (a tracker that jumped)."""
+    count = [0]
+
+    def f(x):
+        count[0] += 1
+        return value if count[0] == at else float(fn(np.asarray(x)[None])[0])
+
+    return f
+
+
+@pytest.mark.parametrize("profile", ["modern", "paper"])
+@pytest.mark.parametrize("at", [5, 12, 25])
+def test_one_glitch_does_not_steer_the_run(profile, at):
+    # a single 1e6 cm/s at trial 5 left recommended gaits worth 4.9 of 9 with estimates near
+    # 3.9e4 cm/s: a value far above every other is held back and its gait re-run
+    from tensegrity.learn.optimizer import recommend
+
+    clean = learn("bo-prior", profile, corners, seed=3)
+    f = glitched(corners, at)
+    opt = make_optimizer("bo-prior", get_profile(profile), 3)
+    attempts = 0
+    while opt.n_observations < 30:
+        x = opt.ask()
+        attempts += 1
+        opt.tell(x, f(x))
+    assert attempts == 31 and opt.y.max() < 20  # one re-run; the glitch is not data
+    assert len(opt.suspects) == 1 and opt.suspects[0].value == 1e6
+    assert opt.suspects[0].confirmed is False and opt.suspects[0].remeasured < 20
+    rec = recommend(opt, get_profile(profile))
+    assert rec.estimate < 20 and float(corners(rec.x[None])[0]) > 12.0
+    # the model learnt as if the glitch had never been: the same best gait as the clean run
+    assert opt.y.max() == pytest.approx(clean.y.max(), abs=1.0)
+
+
+def test_a_true_narrow_peak_is_confirmed_by_its_re_run():
+    # a plateau with one narrow peak: the first reading on the peak is far above the rest;
+    # its re-run agrees, and is data
+    peak = np.array([0.7, 0.2, 0.6])
+
+    def f(x):
+        return 1.0 + 0.05 * float(np.sum(x)) + 9.0 * float(np.abs(x - peak).max() < 0.02)
+
+    opt = make_optimizer("bo", get_profile("modern"), 0)
+    for x in np.random.default_rng(0).uniform(size=(8, 3)):
+        opt.tell(x, f(x))
+    opt.tell(peak, f(peak))
+    assert opt.n_observations == 8 and np.array_equal(opt.ask(), peak)  # held, re-run asked
+    opt.tell(peak, f(peak) - 0.3)
+    assert opt.n_observations == 9 and opt.y[-1] == pytest.approx(f(peak) - 0.3)
+    assert opt.suspects[0].confirmed is True
+    opt.tell(peak + 0.001, f(peak))  # the peak known now: no longer far above
+    assert opt.n_observations == 10
+
+
+def test_a_glitch_on_the_re_run_of_a_true_peak_is_held_in_its_turn():
+    peak = np.array([0.3, 0.3, 0.3])
+    opt = make_optimizer("bo", get_profile("modern"), 0)
+    for x in np.random.default_rng(1).uniform(size=(8, 3)):
+        opt.tell(x, 1.0 + 0.1 * float(x[0]))
+    for value, data in ((10.0, 8), (1e6, 8), (9.8, 9)):
+        assert opt.will_hold(peak, value) == (data == 8)
+        opt.tell(peak, value)
+        assert opt.n_observations == data
+    assert opt.y[-1] == 9.8 and opt.y.max() < 11
+    assert [s.confirmed for s in opt.suspects] == [False, True]
+
+
+def test_a_value_held_and_its_re_run_replay_alike():
+    f = glitched(corners, 6)
+    opt = make_optimizer("bo-prior", get_profile("modern"), 4)
+    told = []
+    while opt.n_observations < 14:
+        x = opt.ask()
+        y = f(x)
+        told.append((x, y))
+        opt.tell(x, y)
+    again = make_optimizer("bo-prior", get_profile("modern"), 4)
+    for x, y in told:
+        again.tell(x, y)
+    np.testing.assert_array_equal(again.X, opt.X)
+    np.testing.assert_array_equal(again.ask(), opt.ask())
+    assert [(tuple(s.x), s.value, s.remeasured, s.confirmed) for s in again.suspects] == [
+        (tuple(s.x), s.value, s.remeasured, s.confirmed) for s in opt.suspects
+    ]
+    assert any(s.value == 1e6 and s.confirmed is False for s in opt.suspects)
+
+
+def test_no_gait_is_measured_more_than_three_times_where_the_noise_does_not_say_so():
+    # a damaged-robot-like landscape (the best gait on an edge 0.35 from a corner worth 7):
+    # modern with the prior measured that corner 10 or more times in 13 of 20 seeds
+    from tensegrity.learn.functions import damaged_corners
+
+    ends = []
+    for seed in range(4):
+        f = damaged_corners(seed)
+        noise = np.random.default_rng(seed)
+        opt = make_optimizer("bo-prior", get_profile("modern"), seed)
+        while opt.n_observations < 30:
+            x = opt.ask()
+            opt.tell(x, f(x) + noise.normal(0, 0.5))
+        _, counts = np.unique(opt.X, axis=0, return_counts=True)
+        assert counts.max() <= 3, seed
+        ends.append(f(opt.X[int(np.argmax(opt.y))]))
+    assert np.median(ends) > 10.0  # of 10.5-11
+
+
+def test_a_fourth_measurement_needs_measurements_noisier_than_the_model_believes():
+    from tensegrity.learn.gp import GaussianProcess
+    from tensegrity.learn.optimizer import repeat_justified
+
+    X = np.vstack(
+        [np.random.default_rng(0).uniform(size=(10, 3)), np.tile([0.5, 0.5, 0.5], (3, 1))]
+    )
+    same = np.r_[np.zeros(10, bool), np.ones(3, bool)]
+    kernel = Matern52(0.3, 1.0)
+    for spread, justified in ((0.01, False), (1.0, True)):
+        y = np.r_[np.zeros(10), 1.0 + spread * np.array([-1.0, 0.0, 1.0])]
+        gp = GaussianProcess(kernel, ConstantMean(0.0), noise_var=0.01).fit(X, y)
+        assert repeat_justified(gp, same) is justified

@@ -289,6 +289,26 @@ def _summary(run, args: argparse.Namespace) -> None:
     print(f"run directory: {run.path}")
     print(f"trials: {run.n_trials_done} ({n_attempts} attempts)")
     summary: dict[str, object] = {"trials": run.n_trials_done, "attempts": n_attempts}
+    suspects = getattr(run.optimizer, "suspects", [])
+    for s in suspects:
+        gait = " ".join(num(v, 4) for v in s.x)
+        if s.remeasured is None:
+            verdict = "not re-run yet: not data"
+        elif s.confirmed:
+            verdict = f"its re-run gave {num(s.remeasured, 2)}: confirmed, the re-run is data"
+        else:
+            verdict = f"its re-run gave {num(s.remeasured, 2)}: not data (a glitch)"
+        print(f"held back: {gait}: {num(s.value, 2)} cm/s, far above every other trial; {verdict}")
+    if suspects:
+        summary["held_back"] = [
+            {
+                "x": [float(v) for v in s.x],
+                "speed_cm_s": s.value,
+                "remeasured_cm_s": s.remeasured,
+                "confirmed": s.confirmed,
+            }
+            for s in suspects
+        ]
     if best is not None:
         x, speed = best
         print(

@@ -29,7 +29,10 @@ REJECTED_FILE = "trials.rejected.jsonl"
 FORMAT = "tensegrity-run/1"
 
 
-STATUSES = ("kept", "zeroed", "retried", "failed")
+#: what became of an attempt: kept (data), zeroed (data: 0), retried or failed (not data), or
+#: suspect: measured far above every earlier trial, held back and its gait re-run (not data;
+#: its speed is kept in the journal, and the optimiser decides with its re-run)
+STATUSES = ("kept", "zeroed", "retried", "failed", "suspect")
 
 
 #: files a run directory may hold before its run.json exists (a start that was interrupted)
@@ -75,6 +78,14 @@ class TrialRecord:
             raise JournalError(f"status must be one of {', '.join(STATUSES)}, got {self.status!r}")
         if self.status == "kept" and self.speed_cm_s is None:
             raise JournalError("status 'kept' needs a speed_cm_s (a kept trial is data)")
+        if self.status == "suspect" and self.speed_cm_s is None:
+            raise JournalError("status 'suspect' needs the speed_cm_s that was held back")
+
+    @property
+    def told(self) -> float | None:
+        """What the optimiser is told on replay: the value, or a suspect's held speed (the
+        optimiser holds it back again, and decides with the re-run as it did)."""
+        return self.speed_cm_s if self.status == "suspect" else self.value
 
     @property
     def value(self) -> float | None:

@@ -38,6 +38,7 @@ __all__ = [
     "Optimizer",
     "RandomSearch",
     "Recommendation",
+    "Suspect",
     "make_optimizer",
     "recommend",
 ]
@@ -48,7 +49,7 @@ class Optimizer(Protocol):
 
     def ask(self) -> np.ndarray: ...
 
-    def tell(self, x: np.ndarray | list[float], y: float | None) -> None: ...
+    def tell(self, x: np.ndarray | list[float], y: float | None, judged: bool = False) -> None: ...
 
     @property
     def n_observations(self) -> int: ...
@@ -70,6 +71,10 @@ class _AskTell:
         self._y: list[float] = []
         self.n_discarded = 0
         self._pending: tuple[int, np.ndarray] | None = None
+        #: values held back as far above every other (see far_above), each with its gait and
+        #: its re-measurement (None until there is one)
+        self.suspects: list[Suspect] = []
+        self._held: tuple[np.ndarray, float] | None = None
 
     @property
     def n_observations(self) -> int:
@@ -103,23 +108,102 @@ class _AskTell:
         return arr.copy()
 
     def ask(self) -> np.ndarray:
+        if self._held is not None:
+            return self._held[0].copy()  # a value held back is re-measured first
         n = len(self._y)
         if self._pending is None or self._pending[0] != n:
             self._pending = (n, self._suggest(n, self._rng(n)))
         return self._pending[1].copy()
 
-    def tell(self, x: np.ndarray | list[float], y: float | None) -> None:
-        """Record y at x; y None records a discarded trial (retried, failed): not data."""
+    def tell(self, x: np.ndarray | list[float], y: float | None, judged: bool = False) -> None:
+        """Record y at x; y None records a discarded trial (retried, failed): not data.
+
+        A value far above every other (far_above: a tracker that jumped, a unit mistake) is
+        held back, not data, and the same gait is suggested again. Its re-measurement
+        decides, and a held value itself is never data (so the data are exactly the
+        journal's kept trials): a re-measurement that is not far above the data is data (the
+        held value was a glitch); one that agrees with it (their excesses over the best
+        within a factor AGREE of each other: a true narrow peak, confirmed) is data; one far
+        above and disagreeing is not, and the lower of the two is held, to be measured
+        again. `suspects` keeps every value held and what became of it; `will_hold` says
+        beforehand. `judged=True` takes y as data as it is (data already judged: an
+        optimiser rebuilt from another's X and y)."""
         arr = self.check_x(x)
         if y is None:
             self.n_discarded += 1
             return
+        y = self._check_y(y)
+        if judged:
+            self._held = None
+            self._take(arr, y)
+            return
+        held = self._held_at(arr)
+        if held is None:
+            if self.far_above(y):
+                self.suspects.append(Suspect(arr, y))
+                self._held = (arr, y)
+            else:
+                self._take(arr, y)
+            return
+        self._held = None
+        i = len(self.suspects) - 1
+        h = held
+        if not self.far_above(y):
+            self.suspects[i] = Suspect(arr, h, y, False)
+            self._take(arr, y)
+        elif self._agree(h, y):
+            self.suspects[i] = Suspect(arr, h, y, True)
+            self._take(arr, y)
+        else:
+            self.suspects[i] = Suspect(arr, h, y, False)
+            low = min(h, y)
+            self.suspects.append(Suspect(arr, low))
+            self._held = (arr, low)
+
+    def will_hold(self, x: np.ndarray | list[float], y: float) -> bool:
+        """Whether tell(x, y) would leave y out of the data (held back, or it disagrees with
+        the value held at x: see tell)."""
+        arr, y = self.check_x(x), self._check_y(y)
+        held = self._held_at(arr)
+        if not self.far_above(y):
+            return False
+        return held is None or not self._agree(held, y)
+
+    def far_above(self, y: float) -> bool:
+        """Whether y lies more than FAR_ABOVE times the data's spread (their best minus their
+        median, once there are MIN_JUDGED of them) above their best. A landscape's true
+        narrow peak costs one re-measurement; a glitch never reaches the model."""
+        if len(self._y) < MIN_JUDGED:
+            return False
+        top, median = max(self._y), float(np.median(self._y))
+        return float(y) > top + FAR_ABOVE * (top - median)
+
+    def _agree(self, a: float, b: float) -> bool:
+        top = max(self._y)
+        lo, hi = sorted((a - top, b - top))
+        return lo * AGREE >= hi
+
+    def _held_at(self, arr: np.ndarray) -> float | None:
+        """The value held back at this gait, if the one held is at it; a value held at
+        another gait (a caller that did not re-measure) is dropped unconfirmed."""
+        if self._held is None:
+            return None
+        x, value = self._held
+        if np.array_equal(x, arr):
+            return value
+        self._held = None
+        return None
+
+    def _check_y(self, y) -> float:
         if isinstance(y, bool) or not isinstance(y, int | float | np.floating | np.integer):
             raise ValueError(f"y must be a real number or None, got {y!r}")
         if not math.isfinite(float(y)):
             raise ValueError(f"y must be finite, got {y!r}")
+        return float(y)
+
+    def _take(self, arr: np.ndarray, y: float) -> None:
         self._X.append(arr)
-        self._y.append(float(y))
+        self._y.append(y)
 
     def _claims(self) -> np.ndarray:
         """The gaits the prior expects most of: the corner prior's 8 corners, or a map's (or
@@ -348,9 +432,13 @@ class BayesOpt(_AskTell):
         model: a re-measurement must be worth more than anything new. (A flat or degenerate
         model, every value equal, otherwise offers the same gaits again and again.)"""
         X = self.X
-        if not np.any(np.abs(X - x).max(axis=1) < REPEAT_DISTANCE):
+        same = np.abs(X - x).max(axis=1) < REPEAT_DISTANCE
+        if not np.any(same):
             return x
         gp = acquisition.gp
+        # 30 trials are the budget: a gait measured REPEAT_LIMIT times is measured again only
+        # where its measurements are noisier than the model believes (repeat_justified)
+        capped = same.sum() >= REPEAT_LIMIT and not repeat_justified(gp, same)
         # a model whose signal is no larger than its noise has found no structure: nothing
         # says a re-measurement is worth more, so something new is tried; nor is one worth
         # anything where the measurements are all but exact (a test function, noise fitted at
@@ -366,10 +454,49 @@ class BayesOpt(_AskTell):
             return x
         values = acquisition.value(candidates)
         i = int(np.argmax(values))
-        if not structure or not noisy or values[i] >= float(acquisition.value(x[None])[0]):
+        if (
+            capped
+            or not structure
+            or not noisy
+            or values[i] >= float(acquisition.value(x[None])[0])
+        ):
             return candidates[i]
         return x
 
+
+def repeat_justified(gp: GaussianProcess, same: np.ndarray) -> bool:
+    """Whether one more measurement of the gait measured at `same` (a mask over gp's data)
+    is worth a trial: its measurements disagree by more than the model's noise says they
+    should (their sample sd above REPEAT_SPREAD times the fitted noise's sd: noise that grows
+    with speed, a gait that sometimes tumbles), so the model's estimate there is less sure
+    than it believes and only measuring it again settles it. Otherwise REPEAT_LIMIT
+    measurements have said what they can. In model units."""
+    ys = gp.y[same]
+    if len(ys) < 2:
+        return False
+    return float(np.std(ys, ddof=1)) > REPEAT_SPREAD * math.sqrt(gp.noise_var + gp.jitter)
+
+
+@dataclass(frozen=True)
+class Suspect:
+    """A value held back as far above every other, and what its re-measurement gave."""
+
+    x: np.ndarray
+    value: float
+    #: the re-measurement at x (data), None until there is one
+    remeasured: float | None = None
+    #: whether the re-measurement agreed with it (a true peak, confirmed) or not (a glitch);
+    #: None before it
+    confirmed: bool | None = None
+
+
+#: a value more than this many spreads (best minus median) above the best so far is held
+#: back and re-measured (_AskTell.far_above); judged once there are MIN_JUDGED data
+FAR_ABOVE = 10.0
+MIN_JUDGED = 3
+#: a re-measurement agrees with a held value when their excesses over the best are within
+#: this factor of each other
+AGREE = 4.0
 
 #: claims tried before the data may discredit the prior (BayesOpt.prior_credible)
 CREDIBLE_AFTER = 2
@@ -378,6 +505,10 @@ CLAIM_WEIGHT = 0.5
 #: a suggestion this close (max-norm) to a tried gait is a repeat; untried candidates screened
 REPEAT_DISTANCE = 1e-3
 REPEAT_CANDIDATES = 512
+#: measurements of one gait after which another needs repeat_justified; and how much more
+#: than the fitted noise they must disagree for that
+REPEAT_LIMIT = 3
+REPEAT_SPREAD = 2.0
 #: noise variance over the kernel's below which measurements count as exact (1% in sd)
 REPEAT_NOISE = 1e-4
 _REPEAT_RULE = True
@@ -492,7 +623,7 @@ def recommend(optimizer: RandomSearch | BayesOpt, profile: Profile) -> Recommend
     if not isinstance(optimizer, BayesOpt):
         model_of = BayesOpt(profile, prior=False, seed=0, dim=optimizer.dim)
         for x, y in zip(optimizer.X, optimizer.y, strict=True):
-            model_of.tell(x, float(y))
+            model_of.tell(x, float(y), judged=True)
     X, y = model_of.X, model_of.y
     mu, _ = model_of.model().predict(X)
     i = int(np.argmax(mu))
