@@ -5,6 +5,10 @@ in the same run.
     python benchmarks/prior_robustness.py [--seeds 20] [--trials 30] [--functions ...]
                                           [--sim] [--workers 2]
 
+The real world's classes (REAL_WORLD below: a damaged robot, a prior with one right corner,
+noise that grows with speed, a narrow peak, a glitch, other units) are judged against every
+other method.
+
 For each function: the median best value found after `trials` evaluations over `seeds` seeds
 (higher is better; every function is maximised over [0, 1]^3), per method, and whether the
 modern profile with the prior is at least as good as the paper's BO with prior (corner
@@ -41,6 +45,23 @@ STANDARD = ("branin", "hartmann3", "ackley3", "rosenbrock3", "levy3", "far")
 #: inside, corners at most 2), one landscape per seed, noise sd 1 (10% of the range); scored by
 #: the true value of the gait each method observed best, not by its lucky sample
 WRONG_PRIOR = ("poor-corners",)
+#: what a real robot brings (learn/functions.py FAMILIES; one landscape per seed, noise sd 0.5
+#: unless said): a damaged robot (the intact best corner poor, the best gait on an edge 0.35
+#: from a corner worth 7), a prior with one right corner, the same with noise that grows with
+#: speed (sd 0.1 + 0.1 f), a plateau with a narrow peak (sd 0.2), one glitch (a reading of 1e6
+#: at the 5th evaluation of `corners`), and `corners` in two other units (1e-3 and 1e3 times;
+#: scored back in its own). Each method is scored on the true value of the gait it
+#: recommends (this engine: learn.recommend, the model's best tried gait; skopt: its result)
+REAL_WORLD = (
+    "damaged-corners",
+    "one-right-corner",
+    "one-right-corner-hetero",
+    "narrow-peak",
+    "glitch",
+    "corners-milli",
+    "corners-kilo",
+)
+UNITS = {"corners-milli": 1e-3, "corners-kilo": 1e3}
 
 
 def evaluate(function: str, seed: int):
@@ -52,6 +73,34 @@ def evaluate(function: str, seed: int):
         true = poor_corners(seed)
         noise = np.random.default_rng(seed)
         return (lambda x: true(x) + float(noise.normal(0.0, 1.0))), true
+    if function in REAL_WORLD:
+        from tensegrity.learn.functions import FAMILIES, corners
+
+        noise = np.random.default_rng(seed)
+        if function in UNITS or function == "glitch":
+            unit = UNITS.get(function, 1.0)
+
+            def true(x):
+                return float(corners(np.asarray(x)[None])[0])
+
+            count = [0]
+
+            def f(x):
+                count[0] += 1
+                if function == "glitch" and count[0] == 5:
+                    return 1e6
+                return unit * (true(x) + float(noise.normal(0.0, 0.5)))
+
+            return f, true
+        true = FAMILIES[function.removesuffix("-hetero")](seed)
+        if function.endswith("-hetero"):
+            return (
+                lambda x: (
+                    true(x) * (1 + float(noise.normal(0.0, 0.1))) + float(noise.normal(0.0, 0.1))
+                )
+            ), true
+        sd = 0.2 if function == "narrow-peak" else 0.5
+        return (lambda x: true(x) + float(noise.normal(0.0, sd))), true
     if function.startswith("sim:"):
         from tensegrity.sim.robot import SimRobot
 
@@ -87,6 +136,7 @@ def run(args: tuple[str, str, int, int]) -> tuple[str, str, int, float, list[flo
         best = float(-res.fun) if true is None else true(np.asarray(res.x))
         return function, method, seed, best, []
     from tensegrity.learn import get_profile, make_optimizer
+    from tensegrity.learn.optimizer import recommend
 
     if method == "random":
         profile, algorithm = get_profile("paper"), "random"
@@ -95,7 +145,7 @@ def run(args: tuple[str, str, int, int]) -> tuple[str, str, int, float, list[flo
         profile = get_profile(name)
     opt = make_optimizer(algorithm, profile, seed)
     times = []
-    for _ in range(trials):
+    while opt.n_observations < trials:  # a value held back is re-measured: not a trial
         t = time.perf_counter()
         x = opt.ask()
         times.append(time.perf_counter() - t)
@@ -104,6 +154,9 @@ def run(args: tuple[str, str, int, int]) -> tuple[str, str, int, float, list[flo
     t = time.perf_counter()
     opt.ask()
     times.append(time.perf_counter() - t)
+    if function in REAL_WORLD:
+        rec = recommend(opt, profile)
+        return function, method, seed, true(rec.x), times
     if true is not None:
         return function, method, seed, true(opt.X[int(np.argmax(opt.y))]), times
     return function, method, seed, float(opt.y.max()), times
@@ -113,7 +166,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--trials", type=int, default=30)
-    ap.add_argument("--functions", nargs="*", default=["corners", *WRONG_PRIOR, *STANDARD])
+    ap.add_argument(
+        "--functions", nargs="*", default=["corners", *WRONG_PRIOR, *STANDARD, *REAL_WORLD]
+    )
     ap.add_argument("--sim", action="store_true", help="add the simulated robot (slow)")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--out", type=Path, help="write every seed's best value here (JSON)")
@@ -139,6 +194,8 @@ def main() -> int:
             refs = ["paper bo-prior"]
         elif function in WRONG_PRIOR:
             refs = ["modern bo", "skopt gp_minimize"]
+        elif function in REAL_WORLD:
+            refs = [m for m in METHODS if m != ours]
         else:
             refs = ["paper bo", "modern bo", "skopt gp_minimize"]
         # "at least as good": not worse by a two-tailed Mann-Whitney test at p < 0.05 (a

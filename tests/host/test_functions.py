@@ -34,3 +34,24 @@ def test_unknown_function():
         ValueError, match="unknown test function 'bogus'; allowed: hartmann3, corners"
     ):
         get_function("bogus")
+
+
+def test_the_real_world_families_are_what_they_say():
+    import itertools
+
+    from tensegrity.learn.functions import damaged_corners, narrow_peak, one_right_corner
+
+    corners = np.array(list(itertools.product((0.0, 1.0), repeat=3)))
+    grid = np.random.default_rng(0).uniform(size=(4000, 3))
+    for seed in range(10):
+        f = damaged_corners(seed)
+        at = np.array([f(c) for c in corners])
+        assert f(np.array([0.0, 1.0, 0.0])) < 3.0  # the intact robot's best corner, poor
+        assert 6.5 < at.max() < 8.0  # one corner worth about 7, below the edge's 10.5
+        assert max(f(x) for x in grid) < 11.2
+        g = one_right_corner(seed)
+        at = np.sort([g(c) for c in corners])
+        assert at[-1] > 9.9 and at[-2] < 2.0
+        h = narrow_peak(seed)
+        values = np.array([h(x) for x in grid])
+        assert 0.6 < np.median(values) < 1.4 and (values > 5).mean() < 0.01

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -115,6 +117,75 @@ def poor_corners(seed: int):
         )
 
     return f
+
+
+def _bump(x, centre, height, width) -> float:
+    return float(height * np.exp(-((x - centre) ** 2).sum() / (2 * width * width)))
+
+
+def damaged_corners(seed: int):
+    """A family like the damaged robot: the intact robot's best corner (0, 1, 0) is poor (3
+    at most), and the best gait (10.5) lies on an edge 0.3-0.4 from a corner that is worth
+    about 7 (the tail of its bump): a model that trusts the corners keeps measuring that
+    corner.
+    `seed` draws the corner, the edge and the distance. f(x), noise-free."""
+    r = np.random.default_rng(2000 + seed)
+    # a corner two or three edges from the intact best: its bump leaves that corner poor
+    intact = (0.0, 1.0, 0.0)
+    corners = [
+        c
+        for c in itertools.product((0.0, 1.0), repeat=3)
+        if sum(a != b for a, b in zip(c, intact, strict=True)) >= 2
+    ]
+    c = np.array(corners[int(r.integers(len(corners)))])
+    axis = int(r.integers(3))
+    d = float(r.uniform(0.3, 0.4))
+    optimum = c.copy()
+    optimum[axis] = abs(c[axis] - d)
+    width = d / math.sqrt(2 * math.log(10.5 / 7.0))  # the corner at 7
+
+    def f(x) -> float:
+        x = np.asarray(x, dtype=float)
+        return 0.5 + _bump(x, optimum, 10.5, width) + _bump(x, np.array([0.0, 1, 0]), 0.5, 0.2)
+
+    return f
+
+
+def one_right_corner(seed: int):
+    """A family where the corner prior is half right: one corner (drawn by `seed`) is the
+    best gait (10), every other corner is poor (at most 2), and a lower bump (4) lies
+    inside. f(x), noise-free."""
+    r = np.random.default_rng(3000 + seed)
+    c = np.array(list(itertools.product((0.0, 1.0), repeat=3))[int(r.integers(8))])
+    inner, w = r.uniform(0.3, 0.7, 3), float(r.uniform(0.12, 0.2))
+
+    def f(x) -> float:
+        x = np.asarray(x, dtype=float)
+        return 0.5 + _bump(x, c, 9.5, 0.25) + _bump(x, inner, 4.0, w)
+
+    return f
+
+
+def narrow_peak(seed: int):
+    """A plateau (about 1, a gentle slope) with one narrow peak (10, width 0.06) at a place
+    `seed` draws: the one reading on the peak looks like a glitch until it is re-run."""
+    r = np.random.default_rng(4000 + seed)
+    c = r.uniform(0.2, 0.8, 3)
+    slope = r.uniform(-0.3, 0.3, 3)
+
+    def f(x) -> float:
+        x = np.asarray(x, dtype=float)
+        return 1.0 + float(slope @ (x - 0.5)) + _bump(x, c, 9.0, 0.06)
+
+    return f
+
+
+FAMILIES = {
+    "poor-corners": poor_corners,
+    "damaged-corners": damaged_corners,
+    "one-right-corner": one_right_corner,
+    "narrow-peak": narrow_peak,
+}
 
 
 FUNCTIONS: dict[str, TestFunction] = {
