@@ -238,10 +238,17 @@ class RobotTrials:
             stopped = False
             try:
                 self.robot.set_speeds(x)
+                # a tracker that can say where the robot was at a given time (the simulated
+                # world) is asked for each poll's own time: one late answer then does not make
+                # the next poll ask for a later time, and the next later still
+                scheduled = pose_at is not None and getattr(self.tracker, "scheduled", False)
                 for k in range(round(self.trial_s * YAW_RATE_HZ)):
                     self._wait_until(t0 + (k + 1) / YAW_RATE_HZ)
                     if live:
-                        last = self.tracker.pose()
+                        if scheduled:
+                            last = pose_at(t0 + (k + 1) / YAW_RATE_HZ)
+                        else:
+                            last = self.tracker.pose()
                         if rule.update(wrap(last.yaw_rad - start.yaw_rad)):
                             stopped = True
                             break

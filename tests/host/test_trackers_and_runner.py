@@ -418,3 +418,31 @@ def test_controller_errors_during_a_trial_fail_it():
     with pytest.raises(TrialError, match="frame error"):
         RobotTrials(robot, tracker, "t", trial_s=0.1).run(np.array([0.5] * 3), 0)
     assert robot.reads == 2 and robot.calls[-1] == ("stop",)
+
+
+def test_a_scheduled_tracker_is_asked_for_each_poll_s_own_time():
+    # the simulated world answers late on a busy machine: a poll that asked for "now" after a
+    # late answer asked for a later time each time, and a trial's wait grew without bound
+    from tensegrity.trackers import Pose
+
+    class Late:
+        live = True
+        scheduled = True
+
+        def __init__(self):
+            self.asked = []
+
+        def pose(self):
+            raise AssertionError("a scheduled tracker is asked pose_at")
+
+        def pose_at(self, t):
+            self.asked.append(t)
+            time.sleep(0.03)  # each answer late by a third of a poll
+            return Pose(t, 0.0, 0.0, 0.0)
+
+    tracker = Late()
+    RobotTrials(Recorder(), tracker, "test", trial_s=1.0).run(np.array([0.5] * 3), 0)
+    t0, polls, end = tracker.asked[0], tracker.asked[1:-1], tracker.asked[-1]
+    assert len(polls) == 10
+    assert polls == pytest.approx([t0 + (k + 1) / 10 for k in range(10)], abs=1e-9)
+    assert end >= polls[-1]

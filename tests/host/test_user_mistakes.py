@@ -418,18 +418,31 @@ def test_a_world_slower_than_real_time_still_answers_a_pose(tmp_path):
     board._physics_thread.start()
     try:
         with board.sim_lock:
-            board._sim_t0 -= 3.0  # 3 s behind, and falling further behind
+            board._sim_t0 -= 1.5  # 1.5 s behind, and falling further behind
         time.sleep(0.5)
         client = WorldClient(f"tcp://127.0.0.1:{board.world_port}", on_wait=lambda lag: None)
         t = time.monotonic()
         pose = client.ask(op="pose")
         took = time.monotonic() - t
-        assert "x_cm" in pose and pose["lag_s"] > 3.0
+        assert "x_cm" in pose and pose["lag_s"] > 1.5
         # twice the lag at the request (2.4 times measured at load 12), and what the
         # request's own stepping costs; waiting for the physics thread's own catch-up first
         # took 6.9 times the lag, or for ever
         assert took < 3.5 * pose["lag_s"] + scaled(2.0), (took, pose["lag_s"])
         client.close()
+        # a trial's polls, 10 a second for a second: each asks for its own time. Asking for
+        # "now" after each late answer doubled the lag at every poll (the walkthrough's
+        # first trial had not ended after 18 minutes)
+        from tensegrity.trackers.world import WorldTracker
+
+        tracker = WorldTracker(f"tcp://127.0.0.1:{board.world_port}")
+        lag = board.lag_s()
+        t0 = time.monotonic()
+        times = [tracker.pose_at(t0 + (k + 1) / 10).t_s for k in range(10)]
+        took = time.monotonic() - t0
+        assert times == sorted(times)
+        assert took < 3.0 * (lag + 1.0) + scaled(2.0), (took, lag)
+        tracker.close()
     finally:
         board.close()
 

@@ -145,7 +145,11 @@ class SimBoard(VirtualBoard):
             self._drive_t.append(time.monotonic())
 
     def advance(
-        self, budget_s: float | None = None, on_wait=None, background: bool = False
+        self,
+        budget_s: float | None = None,
+        on_wait=None,
+        background: bool = False,
+        until: float | None = None,
     ) -> None:
         """Run the physics up to now, with the motors driven as the firmware drove them at
         each moment (from the record of its pin changes, so a physics that fell behind the
@@ -188,6 +192,8 @@ class SimBoard(VirtualBoard):
             with self.sim_lock:
                 placed = self._placed
                 target = self._sim_start + (time.monotonic() - self._sim_t0)
+                if until is not None:  # a time asked for (a poll's), if it is not later
+                    target = min(target, until)
             sim, data = self.sim, self.sim.data
             dt = sim.params.timestep
             scale = getattr(sim, "_omega_trial", sim._omega)
@@ -249,13 +255,18 @@ class SimBoard(VirtualBoard):
             acc, gyro = self.sim.imu()
         return acc / G, np.degrees(gyro)
 
-    def pose(self, on_wait=None) -> dict[str, float]:
-        """The ground truth now: the physics caught up to the wall clock first (on_wait(lag)
-        about once a second while that takes long), and how far behind it was."""
+    def pose(self, on_wait=None, at: float | None = None) -> dict[str, float]:
+        """The ground truth now, or at `at` (this machine's monotonic clock) if that is
+        earlier: the physics caught up to that time first (on_wait(lag) about once a second
+        while that takes long), and how far behind the wall clock it was."""
         from .geometry import planar_yaw
 
         lag = self.lag_s()
-        self.advance(on_wait=on_wait)
+        until = None
+        if at is not None:
+            with self.sim_lock:
+                until = max(self._sim_start, self._sim_start + (at - self._sim_t0))
+        self.advance(on_wait=on_wait, until=until)
         with self.sim_lock:
             now = self.sim.markers()
             c = now[:, :2].mean(0) * 100.0
@@ -324,7 +335,12 @@ class SimBoard(VirtualBoard):
                             f.write(json.dumps({"wait": True, "lag_s": lag}).encode() + b"\n")
                             f.flush()
 
-                        answer: Any = self.pose(on_wait=waiting)
+                        at = req.get("at")
+                        if at is not None and not (
+                            isinstance(at, int | float) and math.isfinite(at)
+                        ):
+                            raise ValueError(f"at must be a finite number, got {at!r}")
+                        answer: Any = self.pose(on_wait=waiting, at=at)
                     elif op == "place":
                         self.place(int(req.get("attempt", 0)))
                         answer = {"ok": True}

@@ -14,8 +14,19 @@ class WorldTracker:
 
         self.client = WorldClient(url)
 
+    #: pose_at(t) for a poll's own time is exact and cheap (RobotTrials asks it so)
+    scheduled = True
+
     def pose(self) -> Pose:
         p = self.client.ask(op="pose")
+        return Pose(p["t_s"], p["x_cm"], p["y_cm"], p["yaw_rad"])
+
+    def pose_at(self, t: float) -> Pose:
+        """The pose at time t of this machine's monotonic clock (the world runs on the same
+        machine), or now if t is later: on a machine too busy for the physics to keep up, a
+        poll that asked for "now" after a late answer asked for a later time each time, and
+        a trial's wait grew without bound."""
+        p = self.client.ask(op="pose", at=float(t))
         return Pose(p["t_s"], p["x_cm"], p["y_cm"], p["yaw_rad"])
 
     def close(self) -> None:
