@@ -398,7 +398,7 @@ def test_finite_but_huge_values_are_standardised_not_a_crash(profile, algorithm,
 
 
 def test_a_robot_s_speeds_are_modelled_as_before_the_standardisation():
-    from tensegrity.learn.optimizer import SAFE_MAGNITUDE, data_scale
+    from tensegrity.learn.values import SAFE_MAGNITUDE, data_scale
 
     assert data_scale(np.array([0.0, 0.3, -0.6])) == 1.0  # metres per trial: untouched
     s = data_scale(np.array([3e306]))
@@ -455,7 +455,7 @@ def test_the_poor_corner_landscapes_are_what_they_say():
 
 
 def test_the_low_tail_is_compressed_and_the_top_left_as_it_is():
-    from tensegrity.learn.optimizer import compress_low_tail
+    from tensegrity.learn.values import compress_low_tail
 
     y = np.array([-308.1, -308.1, -45.0, -20.0, -12.5, -7.0, -3.2, -1.1, -0.9, -0.4])
     w = compress_low_tail(y)
@@ -477,7 +477,7 @@ def test_the_low_tail_is_compressed_and_the_top_left_as_it_is():
 
 
 def test_modern_models_the_warped_values_and_the_paper_profiles_the_raw_ones():
-    from tensegrity.learn.optimizer import compress_low_tail
+    from tensegrity.learn.values import compress_low_tail
 
     f = get_function("branin").fn
     X = np.random.default_rng(1).uniform(size=(12, 3))

@@ -12,8 +12,8 @@ from .profiles import ALGORITHMS, MAXIMISER_NAMES, PROFILES, Profile, get_profil
 
 _LAZY = {
     "BayesOpt": "optimizer",
-    "Optimizer": "optimizer",
-    "RandomSearch": "optimizer",
+    "Optimizer": "asktell",
+    "RandomSearch": "asktell",
     "Recommendation": "optimizer",
     "make_optimizer": "optimizer",
     "recommend": "optimizer",

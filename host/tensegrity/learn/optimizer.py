@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 from scipy.linalg import cho_solve, cholesky
 
 from .acquisition import UCB, Maximiser, make_maximiser
+from .asktell import Optimizer, RandomSearch, _AskTell
 from .fit import (
     MIN_FIT,
     fit_hyperparameters,
@@ -31,6 +31,7 @@ from .means import (
     reference_weight,
 )
 from .profiles import ALGORITHMS, Profile
+from .values import Suspect, compress_low_tail, data_scale, unit_scale
 
 __all__ = [
     "ALGORITHMS",
@@ -42,198 +43,6 @@ __all__ = [
     "make_optimizer",
     "recommend",
 ]
-
-
-class Optimizer(Protocol):
-    dim: int
-
-    def ask(self) -> np.ndarray: ...
-
-    def tell(self, x: np.ndarray | list[float], y: float | None, judged: bool = False) -> None: ...
-
-    @property
-    def n_observations(self) -> int: ...
-
-    def best(self) -> tuple[np.ndarray, float] | None: ...
-
-
-class _AskTell:
-    """What every optimiser shares: input checks, the data, the seeded generators."""
-
-    def __init__(self, seed: int, dim: int = 3) -> None:
-        if not isinstance(seed, int | np.integer) or seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-        if dim < 1:
-            raise ValueError(f"dim must be >= 1, got {dim!r}")
-        self.seed = int(seed)
-        self.dim = dim
-        self._X: list[np.ndarray] = []
-        self._y: list[float] = []
-        self.n_discarded = 0
-        self._pending: tuple[int, np.ndarray] | None = None
-        #: values held back as far above every other (see far_above), each with its gait and
-        #: its re-measurement (None until there is one)
-        self.suspects: list[Suspect] = []
-        self._held: tuple[np.ndarray, float] | None = None
-
-    @property
-    def n_observations(self) -> int:
-        return len(self._y)
-
-    @property
-    def X(self) -> np.ndarray:
-        return np.array(self._X).reshape(-1, self.dim)
-
-    @property
-    def y(self) -> np.ndarray:
-        return np.array(self._y, dtype=float)
-
-    def best(self) -> tuple[np.ndarray, float] | None:
-        if not self._y:
-            return None
-        i = int(np.argmax(self._y))
-        return self._X[i].copy(), self._y[i]
-
-    def _rng(self, n: int) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(n,)))
-
-    def check_x(self, x: np.ndarray | list[float]) -> np.ndarray:
-        arr = np.asarray(x, dtype=float)
-        if arr.shape != (self.dim,):
-            raise ValueError(f"x must have shape ({self.dim},), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"x must be finite, got {arr.tolist()}")
-        if np.any(arr < 0.0) or np.any(arr > 1.0):
-            raise ValueError(f"x must lie in [0, 1]^{self.dim}, got {arr.tolist()}")
-        return arr.copy()
-
-    def ask(self) -> np.ndarray:
-        if self._held is not None:
-            return self._held[0].copy()  # a value held back is re-measured first
-        n = len(self._y)
-        if self._pending is None or self._pending[0] != n:
-            self._pending = (n, self._suggest(n, self._rng(n)))
-        return self._pending[1].copy()
-
-    def tell(self, x: np.ndarray | list[float], y: float | None, judged: bool = False) -> None:
-        """Record y at x; y None records a discarded trial (retried, failed): not data.
-
-        A value far above every other (far_above: a tracker that jumped, a unit mistake) is
-        held back, not data, and the same gait is suggested again. Its re-measurement
-        decides, and a held value itself is never data (so the data are exactly the
-        journal's kept trials): a re-measurement that is not far above the data is data (the
-        held value was a glitch); one that agrees with it (their excesses over the best
-        within a factor AGREE of each other: a true narrow peak, confirmed) is data; one far
-        above and disagreeing is not, and the lower of the two is held, to be measured
-        again. `suspects` keeps every value held and what became of it; `will_hold` says
-        beforehand. `judged=True` takes y as data as it is (data already judged: an
-        optimiser rebuilt from another's X and y)."""
-        arr = self.check_x(x)
-        if y is None:
-            self.n_discarded += 1
-            return
-        y = self._check_y(y)
-        if judged:
-            self._held = None
-            self._take(arr, y)
-            return
-        held = self._held_at(arr)
-        if held is None:
-            if self.far_above(y):
-                self.suspects.append(Suspect(arr, y))
-                self._held = (arr, y)
-            else:
-                self._take(arr, y)
-            return
-        self._held = None
-        i = len(self.suspects) - 1
-        h = held
-        if not self.far_above(y):
-            self.suspects[i] = Suspect(arr, h, y, False)
-            self._take(arr, y)
-        elif self._agree(h, y):
-            self.suspects[i] = Suspect(arr, h, y, True)
-            self._take(arr, y)
-        else:
-            self.suspects[i] = Suspect(arr, h, y, False)
-            low = min(h, y)
-            self.suspects.append(Suspect(arr, low))
-            self._held = (arr, low)
-
-    def will_hold(self, x: np.ndarray | list[float], y: float) -> bool:
-        """Whether tell(x, y) would leave y out of the data (held back, or it disagrees with
-        the value held at x: see tell)."""
-        arr, y = self.check_x(x), self._check_y(y)
-        held = self._held_at(arr)
-        if not self.far_above(y):
-            return False
-        return held is None or not self._agree(held, y)
-
-    def far_above(self, y: float) -> bool:
-        """Whether y lies more than FAR_ABOVE times the data's spread (their best minus their
-        median, once there are MIN_JUDGED of them) above their best. A landscape's true
-        narrow peak costs one re-measurement; a glitch never reaches the model."""
-        if len(self._y) < MIN_JUDGED:
-            return False
-        top, median = max(self._y), float(np.median(self._y))
-        return float(y) > top + FAR_ABOVE * (top - median)
-
-    def _agree(self, a: float, b: float) -> bool:
-        top = max(self._y)
-        lo, hi = sorted((a - top, b - top))
-        return lo * AGREE >= hi
-
-    def _held_at(self, arr: np.ndarray) -> float | None:
-        """The value held back at this gait, if the one held is at it; a value held at
-        another gait (a caller that did not re-measure) is dropped unconfirmed."""
-        if self._held is None:
-            return None
-        x, value = self._held
-        if np.array_equal(x, arr):
-            return value
-        self._held = None
-        return None
-
-    def _check_y(self, y) -> float:
-        if isinstance(y, bool) or not isinstance(y, int | float | np.floating | np.integer):
-            raise ValueError(f"y must be a real number or None, got {y!r}")
-        if not math.isfinite(float(y)):
-            raise ValueError(f"y must be finite, got {y!r}")
-        return float(y)
-
-    def _take(self, arr: np.ndarray, y: float) -> None:
-        self._X.append(arr)
-        self._y.append(y)
-
-    def _claims(self) -> np.ndarray:
-        """The gaits the prior expects most of: the corner prior's 8 corners, or a map's (or
-        an earlier run's) best gaits, N_CLAIMS at most, CLAIM_SEPARATION apart."""
-        if self._corner_prior:
-            return corner_points(self.dim)
-        points = getattr(self._prior_mean, "points", None)
-        values = getattr(self._prior_mean, "values", None)
-        if points is None or values is None:
-            return np.zeros((0, self.dim))
-        taken: list[np.ndarray] = []
-        for i in np.argsort(-np.asarray(values), kind="stable"):
-            p = np.asarray(points[i], dtype=float)
-            if all(np.abs(p - q).max() >= CLAIM_SEPARATION for q in taken):
-                taken.append(p)
-            if len(taken) == N_CLAIMS:
-                break
-        return np.array(taken).reshape(-1, self.dim)
-
-    def _suggest(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        raise NotImplementedError
-
-
-class RandomSearch(_AskTell):
-    """Uniform random gaits in [0, 1]^dim."""
-
-    name = "random"
-
-    def _suggest(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        return rng.uniform(size=self.dim)
 
 
 class BayesOpt(_AskTell):
@@ -284,6 +93,24 @@ class BayesOpt(_AskTell):
                 profile.prior_constant,
                 profile.jitter,
             )
+
+    def _claims(self) -> np.ndarray:
+        """The gaits the prior expects most of: the corner prior's 8 corners, or a map's (or
+        an earlier run's) best gaits, N_CLAIMS at most, CLAIM_SEPARATION apart."""
+        if self._corner_prior:
+            return corner_points(self.dim)
+        points = getattr(self._prior_mean, "points", None)
+        values = getattr(self._prior_mean, "values", None)
+        if points is None or values is None:
+            return np.zeros((0, self.dim))
+        taken: list[np.ndarray] = []
+        for i in np.argsort(-np.asarray(values), kind="stable"):
+            p = np.asarray(points[i], dtype=float)
+            if all(np.abs(p - q).max() >= CLAIM_SEPARATION for q in taken):
+                taken.append(p)
+            if len(taken) == N_CLAIMS:
+                break
+        return np.array(taken).reshape(-1, self.dim)
 
     def prior_credible(self) -> bool:
         """Whether the data still support the prior (profiles that try its claims first): once
@@ -477,27 +304,6 @@ def repeat_justified(gp: GaussianProcess, same: np.ndarray) -> bool:
     return float(np.std(ys, ddof=1)) > REPEAT_SPREAD * math.sqrt(gp.noise_var + gp.jitter)
 
 
-@dataclass(frozen=True)
-class Suspect:
-    """A value held back as far above every other, and what its re-measurement gave."""
-
-    x: np.ndarray
-    value: float
-    #: the re-measurement at x (data), None until there is one
-    remeasured: float | None = None
-    #: whether the re-measurement agreed with it (a true peak, confirmed) or not (a glitch);
-    #: None before it
-    confirmed: bool | None = None
-
-
-#: a value more than this many spreads (best minus median) above the best so far is held
-#: back and re-measured (_AskTell.far_above); judged once there are MIN_JUDGED data
-FAR_ABOVE = 10.0
-MIN_JUDGED = 3
-#: a re-measurement agrees with a held value when their excesses over the best are within
-#: this factor of each other
-AGREE = 4.0
-
 #: claims tried before the data may discredit the prior (BayesOpt.prior_credible)
 CREDIBLE_AFTER = 2
 #: the fitted prior weight below which untried claims are no longer offered
@@ -512,62 +318,6 @@ REPEAT_SPREAD = 2.0
 #: noise variance over the kernel's below which measurements count as exact (1% in sd)
 REPEAT_NOISE = 1e-4
 _REPEAT_RULE = True
-
-#: |y| in model units beyond which the model works on y / 2**k (see data_scale)
-SAFE_MAGNITUDE = 1e3
-
-
-def compress_low_tail(y: np.ndarray) -> np.ndarray:
-    """The observations the model sees (profiles with warp_low_tail): those at or above the
-    lower quartile as they are, those below it on a log scale, q - s log(1 + (q - y) / s), with
-    q the lower quartile and s the interquartile range (or a thousandth of the range where
-    that is 0).
-
-    A maximiser needs the model right where the values are high. A stationary GP fitted to
-    data with a few very poor values (a corner of a test function 300 below its optimum, a
-    gait that stalls the robot) takes its variance and its noise floor from them, and then
-    cannot resolve differences near the top: Branin with two such corners among the first ten
-    trials ended at a median -0.79 instead of -0.47 (the optimum is -0.398; with the warp,
-    -0.40 and -0.42). The map is monotone, continuous with slope 1 at the quartile, and leaves
-    the top three quarters untouched, so the ranking of gaits and the model's estimate of the
-    good ones keep their meaning; it is a fixed form of the warped GPs of Snelson, Rasmussen
-    and Ghahramani (NIPS 2004)."""
-    if len(y) < 4:
-        return y
-    q25, q75 = np.percentile(y, [25.0, 75.0])
-    m, s = float(q25), float(q75 - q25)
-    if not s > 0:
-        s = float(np.max(y) - np.min(y)) * 1e-3
-        if not s > 0:
-            return y  # every value alike: nothing below the quartile
-    out = np.array(y, dtype=float)
-    low = out < m
-    out[low] = m - s * np.log1p((m - out[low]) / s)
-    return out
-
-
-def unit_scale(y_model: np.ndarray) -> float:
-    """What a fitted model divides its data by: their standard deviation (their largest
-    magnitude if they are all alike, 1 if they are all 0). It is proportional to the data's
-    unit, so the model's data are the same in any unit, to rounding."""
-    pre = data_scale(y_model)  # a power of two: huge values do not overflow the variance
-    v = np.asarray(y_model, dtype=float) / pre
-    sd = float(np.std(v)) if len(v) else 0.0
-    if not sd > 0:
-        sd = float(np.max(np.abs(v))) if len(v) else 0.0
-    return sd * pre if sd > 0 else 1.0
-
-
-def data_scale(y_model: np.ndarray) -> float:
-    """1, or the power of two (exact to divide by) that brings the data's largest magnitude
-    within SAFE_MAGNITUDE: finite but huge values (1e200, 1e308) would otherwise overflow the
-    kernel's algebra or leave every matrix singular. A robot's speeds (metres per trial) are
-    far below it, so every profile computes as before on them."""
-    top = float(np.max(np.abs(y_model))) if len(y_model) else 0.0
-    if not top <= SAFE_MAGNITUDE:
-        return 2.0 ** math.ceil(math.log2(top / SAFE_MAGNITUDE))
-    return 1.0
-
 
 #: a data prior's claims: its best gaits, at most this many, each this far from the others
 N_CLAIMS = 8
