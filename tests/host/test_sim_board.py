@@ -62,6 +62,7 @@ def trials(path):
 def test_learning_through_the_firmware_on_the_simulated_robot(sim_board, tmp_path):
     cfg = robot_toml(tmp_path, sim_board)
     out = tmp_path / "run"
+    waited = cpu_wait_s()  # this process's threads (the board's physics among them)
     p = subprocess.run(
         [
             sys.executable,
@@ -89,8 +90,11 @@ def test_learning_through_the_firmware_on_the_simulated_robot(sim_board, tmp_pat
     assert len(t) == 3 and all(r["status"] == "kept" for r in t)
     assert max(r["speed_cm_s"] for r in t) > 0.5  # the firmware's PWM moved the robot
     state = WorldClient(f"tcp://127.0.0.1:{sim_board.world_port}").ask(op="state")
-    # the physics keeps up with the wall clock, within what a loaded machine allows
-    assert state["drive"] == [0.0, 0.0, 0.0] and sim_board.behind_s < scaled(0.1)
+    # the physics keeps up with the wall clock, but for the time its threads waited for a
+    # CPU (at load 13 on 2 cores it fell 1.1 s behind: the machine's, not the code's)
+    waited = cpu_wait_s() - waited
+    assert state["drive"] == [0.0, 0.0, 0.0]
+    assert sim_board.behind_s < scaled(0.1) + waited, (sim_board.behind_s, waited)
 
 
 def test_imu_registers_carry_the_simulated_robot(sim_board):
