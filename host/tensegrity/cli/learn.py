@@ -289,7 +289,7 @@ def _summary(run, args: argparse.Namespace) -> None:
     print(f"run directory: {run.path}")
     print(f"trials: {run.n_trials_done} ({n_attempts} attempts)")
     summary: dict[str, object] = {"trials": run.n_trials_done, "attempts": n_attempts}
-    suspects = getattr(run.optimizer, "suspects", [])
+    suspects = run.optimizer.suspects
     for s in suspects:
         gait = " ".join(num(v, 4) for v in s.x)
         if s.remeasured is None:

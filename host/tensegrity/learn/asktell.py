@@ -111,6 +111,7 @@ class _AskTell:
             return
         held = self._held_at(arr)
         if held is None:
+            self._held = None  # one held at another gait (not re-measured): dropped
             if self.far_above(y):
                 self.suspects.append(Suspect(arr, y))
                 self._held = (arr, y)
@@ -149,14 +150,10 @@ class _AskTell:
         return agree(self._y, a, b)
 
     def _held_at(self, arr: np.ndarray) -> float | None:
-        """The value held back at this gait, if the one held is at it; a value held at
-        another gait (a caller that did not re-measure) is dropped unconfirmed."""
-        if self._held is None:
-            return None
-        x, value = self._held
-        if np.array_equal(x, arr):
-            return value
-        self._held = None
+        """The value held back at this gait, if the one held is at it (tell drops one held
+        at another gait, unconfirmed: a caller that did not re-measure)."""
+        if self._held is not None and np.array_equal(self._held[0], arr):
+            return self._held[1]
         return None
 
     def _check_y(self, y) -> float:
