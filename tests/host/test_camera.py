@@ -302,6 +302,51 @@ def test_a_trial_through_the_camera_measures_what_the_robot_did(rig, tmp_path):
 
 
 @pytest.mark.render
+def test_recording_starts_and_stops_while_frames_come_on_their_own_thread(rig, tmp_path):
+    """A live camera feeds the tracker on its thread while the trial's thread opens and closes
+    each trial's video: one writer used by both at once crashed the process (FFmpeg's
+    "Invalid pts" then a segmentation fault)."""
+    from tensegrity.trackers.camera import CameraTracker
+    from tensegrity.vision.locate import Locator
+
+    rig.driver.reset_for_trial(2)
+    frames = []
+    rig.driver.sink = lambda t, f: frames.append(f)
+    try:
+        rig.driver.hold(0.1)
+    finally:
+        rig.driver.sink = rig.tracker.feed
+
+    class Source:  # the same real frame, as fast as the tracker takes it
+        live = True
+
+        def __init__(self):
+            self.t = 0.0
+
+        def read(self):
+            self.t += 1 / 30
+            return self.t, frames[-1]
+
+        def close(self):
+            pass
+
+    tracker = CameraTracker(Locator(rig.calibration, rig.markers, FloorMarkers()), Source())
+    try:
+        for k in range(25):
+            tracker.start_recording(tmp_path / f"t{k}.avi")
+            n = tracker.frames
+            while tracker.frames < n + 2:  # a frame or two into it, then the next
+                threading.Event().wait(0.001)
+        tracker.stop_recording()
+    finally:
+        tracker.close()
+    for k in range(25):
+        cap = cv2.VideoCapture(str(tmp_path / f"t{k}.avi"))
+        ok, frame = cap.read()
+        assert ok and frame.shape == frames[-1].shape, k
+
+
+@pytest.mark.render
 def test_a_covered_robot_is_tracking_lost_never_a_pose(rig):
     from tensegrity.trackers import TrackingLost
 

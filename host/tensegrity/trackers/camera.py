@@ -65,6 +65,9 @@ class CameraTracker:
         self._error: BaseException | None = None
         self._stop = threading.Event()
         self._recorder = None
+        #: the recorder is written by the thread that feeds frames and opened and closed by the
+        #: trial's: an FFmpeg writer used by both at once crashes the process
+        self._recording = threading.Lock()
         self._reference = None  # (R, yaw) of the robot at rest before the trial
         self.last_frame = None
         self.last_detections: dict[int, np.ndarray] = {}
@@ -104,8 +107,9 @@ class CameraTracker:
             self._last_t = t
             self.last_frame, self.last_detections = frame, seen
             self._cond.notify_all()
-        if self._recorder is not None:
-            self._recorder.write(frame, seen, fix, self.locator)
+        with self._recording:
+            if self._recorder is not None:
+                self._recorder.write(frame, seen, fix, self.locator)
 
     def _watch_floor(self, seen: dict[int, np.ndarray], t: float) -> None:
         loc = self.locator
@@ -269,12 +273,16 @@ class CameraTracker:
             return [(t, f) for t, f in self._poses if t >= end - seconds]
 
     def start_recording(self, path: str | Path, fps: float | None = None) -> None:
-        self.stop_recording()
-        self._recorder = Recorder(path, fps or 1 / self.period_s)
+        recorder = Recorder(path, fps or 1 / self.period_s)
+        with self._recording:
+            old, self._recorder = self._recorder, recorder
+            if old is not None:
+                old.close()
 
     def stop_recording(self) -> Path | None:
-        rec, self._recorder = self._recorder, None
-        return rec.close() if rec is not None else None
+        with self._recording:
+            rec, self._recorder = self._recorder, None
+            return rec.close() if rec is not None else None
 
     def close(self) -> None:
         self._stop.set()
