@@ -12,7 +12,7 @@ corners miss their markers by more than a few pixels is no fit: a wrong pose is 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -138,20 +138,46 @@ def fit_markers(
 
 @dataclass(frozen=True)
 class RobotOnFloor:
-    """The robot in the floor's frame: centre (m), rotation body -> floor, planar yaw (rad)."""
+    """The robot in the floor's frame: centre (m), rotation body -> floor, planar yaw (rad);
+    one standard deviation of the centre on the floor (m, the root of the x and y variances'
+    sum) and of the yaw (rad), from the fit's covariance; `track` counts the times the robot
+    was found afresh (a pose followed from the last one keeps its track)."""
 
     centre: np.ndarray
     R: np.ndarray
     yaw_rad: float
     ids: tuple[int, ...]
     rms_px: float
+    sd_m: float = math.inf
+    yaw_sd_rad: float = math.inf
+    track: int = 0
 
 
-def robot_on_floor(robot: Fit, floor: Fit, markers: RobotMarkers) -> RobotOnFloor:
+def robot_on_floor(robot, floor: Fit, markers: RobotMarkers, track: int = 0) -> RobotOnFloor:
     R = floor.R.T @ robot.R
     centre = floor.R.T @ (robot.t - floor.t)
     ends = markers.ends()
-    return RobotOnFloor(centre, R, planar_yaw_of(R, ends), robot.ids, robot.rms_px)
+    yaw = planar_yaw_of(R, ends)
+    sd, yaw_sd = math.inf, math.inf
+    cov = getattr(robot, "cov", None)
+    if cov is not None and np.isfinite(cov).all():
+        # the centre: linear in t; the yaw: its gradient over the rotation vector, numerically
+        c_xy = floor.R.T[:2] @ cov[3:, 3:] @ floor.R.T[:2].T
+        sd = math.sqrt(max(float(np.trace(c_xy)), 0.0))
+        cv2 = load_cv2()
+        rvec = cv2.Rodrigues(robot.R)[0].ravel()
+        g = np.empty(3)
+        for j in range(3):
+            dr = np.zeros(3)
+            dr[j] = 1e-6
+            Rj = floor.R.T @ cv2.Rodrigues((rvec + dr).reshape(3, 1))[0]
+            g[j] = _wrap(planar_yaw_of(Rj, ends) - yaw) / 1e-6
+        yaw_sd = math.sqrt(max(float(g @ cov[:3, :3] @ g), 0.0))
+    return RobotOnFloor(centre, R, yaw, robot.ids, robot.rms_px, sd, yaw_sd, track)
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def planar_yaw_of(R: np.ndarray, ends: np.ndarray) -> float:
@@ -193,6 +219,14 @@ def find_feet(gray: np.ndarray, radius_px: float) -> np.ndarray:
     return np.array(keep).reshape(-1, 2)
 
 
+#: the robot's spin is taken over this long (s), and trusted up to MAX_SPIN_RAD_S
+SPIN_S = 0.15
+MAX_SPIN_RAD_S = 12.0
+#: a robot unseen (beyond the camera's frame interval) while it turned by more than this at
+#: its last spin is not followed on: it must be found afresh
+MAX_BLIND_TURN_RAD = 0.25
+
+
 class Locator:
     """Frames in, robot poses on the floor out, for one camera, floor and robot."""
 
@@ -208,10 +242,21 @@ class Locator:
         self.floor: Fit | None = None
         self._last_robot: tuple[float, Fit] | None = None
         self._velocity = np.zeros(3)  # of the robot's centre in the camera's frame, m/s
+        self._spin = np.zeros(3)  # its rotation vector per second, in the camera's frame
+        self._recent: list[tuple[float, object]] = []  # the fits of the last SPIN_S
+        self._period = 1 / 30  # the shortest interval between fits lately: the frame interval
         #: how long a pose may tell a lone card's two mirror poses apart, and how far the
         #: robot may have gone meanwhile
         self.memory_s = 0.5
         self.max_jump_m = 0.025
+        #: a pose less certain than this (one sd of the centre on the floor, of the yaw) is
+        #: not taken: a pose from cards and feet has about 0.5-1 mm and 0.02-0.05 rad, one
+        #: from six feet alone (the robot moving, its cards blurred) 2 mm and 0.09 rad, one
+        #: from four feet twice that
+        self.max_sd_m = 0.003
+        self.max_yaw_sd_rad = 0.12
+        #: how many times the robot has been found afresh (RobotOnFloor.track)
+        self.track = 0
 
     def detect(self, frame: np.ndarray) -> dict[int, np.ndarray]:
         return self.detector.detect(frame)
@@ -251,6 +296,12 @@ class Locator:
         last, gap = None, 0.0
         if self._last_robot is not None and abs(t - self._last_robot[0]) <= self.memory_s:
             last, gap = self._predict(t), abs(t - self._last_robot[0])
+            blind = gap - self._period  # beyond the camera's own frame interval
+            if blind > 0 and np.linalg.norm(self._spin) * blind > MAX_BLIND_TURN_RAD:
+                # unseen while it spun: where its identical feet went is a guess (a turn by a
+                # third of the robot's symmetry puts other feet where these were), so the
+                # track ends here, and the robot must be found afresh
+                last = None
         prior = HeightPrior(self.floor.R, self.floor.t, self.robot.rest_height_m())
         blobs = self.feet(frame) if (frame is not None and last is not None) else None
         # the feet are looked for within 10 px of where the last pose, carried on at its
@@ -265,22 +316,68 @@ class Locator:
             and np.linalg.norm(fit.t - last.t) > self.max_jump_m
         ):
             return None  # a lone card's pose that jumps: its mirror, most likely
-        if self._last_robot is not None and abs(t - self._last_robot[0]) <= self.memory_s:
-            self._velocity = (fit.t - self._last_robot[1].t) / max(t - self._last_robot[0], 1e-3)
-        else:
-            self._velocity = np.zeros(3)
+        fix = robot_on_floor(fit, self.floor, self.robot, self.track)
+        if fix.sd_m > self.max_sd_m or fix.yaw_sd_rad > self.max_yaw_sd_rad:
+            return None  # a pose this uncertain is no pose
+        if last is None:
+            self.track += 1  # found afresh: the path from any earlier pose is not known
+        elif not any(isinstance(i, str) for i in fit.ids):
+            # found from its cards alone, the feet lost: the same track only if the cards put
+            # it where the track was going (else the track, or this fit, went wrong)
+            ahead = robot_on_floor(last, self.floor, self.robot)
+            if (
+                np.linalg.norm(fix.centre[:2] - ahead.centre[:2]) > self.max_jump_m / 5
+                or abs(_wrap(fix.yaw_rad - ahead.yaw_rad)) > 0.05
+            ):
+                self.track += 1
+        fix = replace(fix, track=self.track)
+        self._motion(t, fit, continued=last is not None)
         self._last_robot = (t, fit)
-        return robot_on_floor(fit, self.floor, self.robot)
+        return fix
+
+    def _motion(self, t: float, fit, continued: bool) -> None:
+        """The robot's velocity and spin, from its fits over the last SPIN_S (a pose from one
+        frame is good to 0.02-0.09 rad: spin from consecutive frames would be noise)."""
+        if not continued:
+            self._recent = []
+        if self._recent and t > self._recent[-1][0]:
+            dt = t - self._recent[-1][0]
+            self._period = dt if dt < self._period else 0.9 * self._period + 0.1 * dt
+        self._recent = [(tp, f) for tp, f in self._recent if tp >= t - SPIN_S] + [(t, fit)]
+        t0, first = self._recent[0]
+        if t - t0 < 1e-3:
+            self._velocity, self._spin = np.zeros(3), np.zeros(3)
+            return
+        self._velocity = (fit.t - first.t) / (t - t0)
+        cv2 = load_cv2()
+        self._spin = cv2.Rodrigues(fit.R @ first.R.T)[0].ravel() / (t - t0)
+
+    def locate_afresh(self, seen: dict[int, np.ndarray]) -> RobotOnFloor | None:
+        """The robot from its cards alone, owing nothing to earlier poses or to the feet (as
+        when it is first found); None if the cards do not fix it. Changes nothing held."""
+        if self.floor is None:
+            return None
+        prior = HeightPrior(self.floor.R, self.floor.t, self.robot.rest_height_m())
+        fit = self._struts.fit(seen, prior, None)
+        if fit is None:
+            return None
+        fix = robot_on_floor(fit, self.floor, self.robot)
+        if fix.sd_m > self.max_sd_m or fix.yaw_sd_rad > self.max_yaw_sd_rad:
+            return None
+        return fix
 
     def _predict(self, t: float):
         """The last pose, moved on at the speed between the last two to time t."""
-        from dataclasses import replace
-
         t_last, fit = self._last_robot
-        speed = self._velocity
+        speed, spin = self._velocity, self._spin
         if not np.isfinite(speed).all() or np.linalg.norm(speed) > 0.5:
             speed = np.zeros(3)  # no robot of ours goes half a metre a second
-        return replace(fit, t=fit.t + speed * (t - t_last))
+        if not np.isfinite(spin).all() or np.linalg.norm(spin) > MAX_SPIN_RAD_S:
+            spin = np.zeros(3)
+        dt = t - t_last
+        turn = load_cv2().Rodrigues((spin * dt).reshape(3, 1))[0]
+        # turned about its centre: the centre moves on, the rest turns with the spin
+        return replace(fit, R=turn @ fit.R, t=fit.t + speed * dt)
 
     def floor_error_px(self, seen: dict[int, np.ndarray]) -> float | None:
         """How far the visible floor markers lie from where the held floor puts them (px)."""

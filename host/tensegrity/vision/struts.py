@@ -39,6 +39,15 @@ class StrutFit:
     rolls: dict[int, float]
     rms_px: float
     ids: tuple[int, ...]
+    #: the covariance of (rotation vector, t) from the fit (6, 6), or None if not known
+    cov: np.ndarray | None = None
+
+
+#: a foot is taken only when its nearest blob is clearly nearer than any other candidate: the
+#: second candidate (another blob for the same end, another end for the same blob) at least
+#: this far (px) and twice as far; an end that could be either of two feet is left out, never
+#: guessed
+AMBIGUOUS_PX = 3.0
 
 
 class StrutModel:
@@ -133,23 +142,23 @@ class StrutFitter:
     # the feet
     def match_feet(self, blobs: np.ndarray, R: np.ndarray, t: np.ndarray, gate_px: float = 10.0):
         """The ends of the robot turned by (R, t) matched to the bright round blobs of the
-        frame nearest to where they would be seen: (end indices, pixels), or None."""
+        frame nearest to where they would be seen: (end indices, pixels), or None. Only
+        unambiguous pairs count: an end whose nearest blob is nearly as near another end, or
+        that has a second blob nearly as near, is left out (a wrong pairing gives a pose
+        that fits and is wrong)."""
         if blobs is None or len(blobs) == 0:
             return None
         p = self._project(self.ends_at_feet, self.cv2.Rodrigues(R)[0].ravel(), t)
         d = np.linalg.norm(p[:, None, :] - blobs[None, :, :], axis=2)
-        pairs = sorted(
-            (d[i, j], i, j)
-            for i in range(d.shape[0])
-            for j in range(d.shape[1])
-            if d[i, j] < gate_px
-        )
-        used_i, used_j, idx, px = set(), set(), [], []
-        for _, i, j in pairs:
-            if i in used_i or j in used_j:
+        idx, px = [], []
+        for i in range(d.shape[0]):
+            j = int(np.argmin(d[i]))
+            d1 = d[i, j]
+            if d1 >= gate_px:
                 continue
-            used_i.add(i)
-            used_j.add(j)
+            others = np.r_[np.delete(d[i], j), np.delete(d[:, j], i)]
+            if others.size and others.min() < max(2 * d1, d1 + AMBIGUOUS_PX):
+                continue
             idx.append(i)
             px.append(blobs[j])
         if len(idx) < 3:
@@ -226,6 +235,25 @@ class StrutFitter:
                 break
         return x, r
 
+    def _covariance(self, x, ids, seen, prior, anchor=None, feet=None) -> np.ndarray:
+        """The covariance of the pose (rotation vector, t) at the solution x: the inverse of
+        the Gauss-Newton normal matrix, scaled by the residuals' variance where they exceed
+        their nominal size (1 px a card corner, FOOT_PX a foot)."""
+        r = self._residuals(x, ids, seen, prior, anchor, feet)
+        eps = np.r_[[1e-6] * 3, [1e-7] * 3, [1e-6] * (x.size - 6)]
+        J = np.empty((r.size, x.size))
+        for j in range(x.size):
+            dx = np.zeros_like(x)
+            dx[j] = eps[j]
+            J[:, j] = (self._residuals(x + dx, ids, seen, prior, anchor, feet) - r) / eps[j]
+        dof = max(r.size - x.size, 1)
+        scale = max(1.0, float(r @ r) / dof)
+        try:
+            cov = np.linalg.inv(J.T @ J) * scale
+        except np.linalg.LinAlgError:
+            return np.full((6, 6), np.inf)
+        return cov[:6, :6]
+
     def _x(self, R, t, rolls) -> np.ndarray:
         return np.r_[self.cv2.Rodrigues(R)[0].ravel(), t, rolls]
 
@@ -294,6 +322,7 @@ class StrutFitter:
             rolls,
             max(card_rms, foot_rms),
             tuple(ids) + tuple(f"foot{i}" for i in feet[0]),
+            self._covariance(x, ids, seen, prior, None, feet),
         )
 
     def _lone_at_rest(self, i, seen, prior):
@@ -370,7 +399,9 @@ class StrutFitter:
             _, x, r = results[0]
             fit = self._finish(x, r, ids)
             if fit.rms_px <= max_rms_px:
-                return fit
+                from dataclasses import replace
+
+                return replace(fit, cov=self._covariance(x, ids, seen, prior, anchor))
             if len(ids) < 2:
                 return None
             per_card = np.sqrt((r[: 8 * len(ids)] ** 2).reshape(len(ids), 8).mean(1))
