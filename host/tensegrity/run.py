@@ -313,6 +313,8 @@ class LearningRun:
                 status,
                 _now(),
                 error=error,
+                distance_sd_cm=result.distance_sd_cm,
+                turn_rad=result.turn_rad,
             )
         t2 = time.perf_counter()
         self.timings["trial"] += t2 - t1

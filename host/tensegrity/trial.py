@@ -48,6 +48,10 @@ class TrialResult:
     distance_cm: float
     duration_s: float
     stopped_on_yaw: bool
+    #: one standard deviation of the distance, where the tracker says its doubt (the camera)
+    distance_sd_cm: float | None = None
+    #: the turn from start to stop (rad), where the tracker measures the yaw
+    turn_rad: float | None = None
 
     def __post_init__(self) -> None:
         for key in ("speed_cm_s", "distance_cm", "duration_s"):
@@ -113,12 +117,49 @@ def result_from_positions(
     stopped_on_yaw: bool,
     elapsed_s: float,
     trial_s: float = TRIAL_S,
+    sd_cm: float | None = None,
+    turn_rad: float | None = None,
 ) -> TrialResult:
     """The paper's measure: straight-line distance start to end over the full trial time."""
     distance = float(
         np.linalg.norm(np.asarray(end_cm, float)[:2] - np.asarray(start_cm, float)[:2])
     )
-    return TrialResult(distance / trial_s, distance, elapsed_s, stopped_on_yaw)
+    return TrialResult(distance / trial_s, distance, elapsed_s, stopped_on_yaw, sd_cm, turn_rad)
+
+
+#: a trial whose distance is less certain than this (one sd, cm) is refused, not kept: the
+#: camera's error budget is 5 mm
+MAX_DISTANCE_SD_CM = 0.3
+#: and one whose yaw along the way is less certain than this (rad): the yaw rule's decisions
+#: are made on it
+MAX_YAW_SD_RAD = 0.12
+
+
+def check_measured(start, end) -> float | None:
+    """The distance's sd from two poses that carry their doubt (None if they do not);
+    TrackingLost if the robot was found afresh between them (the path between unknown) or the
+    distance or yaw is less certain than a trial may be."""
+    from .trackers import TrackingLost
+
+    if start.track is not None and end.track != start.track:
+        raise TrackingLost(
+            f"the robot was lost and found afresh during the trial (track {start.track} to "
+            f"{end.track}): the path between, and its yaw, are not known"
+        )
+    if start.sd_cm is None or end.sd_cm is None:
+        return None
+    sd = math.hypot(start.sd_cm, end.sd_cm)
+    if sd > MAX_DISTANCE_SD_CM:
+        raise TrackingLost(
+            f"the distance is uncertain by {sd * 10:.1f} mm (one sd; at most "
+            f"{MAX_DISTANCE_SD_CM * 10:g} is kept)"
+        )
+    yaw_sd = max(start.yaw_sd_rad or 0.0, end.yaw_sd_rad or 0.0)
+    if yaw_sd > MAX_YAW_SD_RAD:
+        raise TrackingLost(
+            f"the yaw is uncertain by {yaw_sd:.3f} rad (one sd; at most {MAX_YAW_SD_RAD:g})"
+        )
+    return sd
 
 
 class TrialSource(Protocol):
@@ -249,6 +290,7 @@ class RobotTrials:
                             last = pose_at(t0 + (k + 1) / YAW_RATE_HZ)
                         else:
                             last = self.tracker.pose()
+                        check_measured(start, last)  # the same track, or no yaw to judge by
                         if rule.update(wrap(last.yaw_rad - start.yaw_rad)):
                             stopped = True
                             break
@@ -258,8 +300,18 @@ class RobotTrials:
                 raise
             self.robot.stop()
             elapsed = min(self._now() - t0, self.trial_s)
-            if live and pose_at is not None:
-                last = pose_at(t_stop)
+            sd_cm = None
+            if live:
+                if pose_at is not None:
+                    last = pose_at(t_stop)
+                confirm = getattr(self.tracker, "confirm", None)
+                if confirm is not None:  # watch it at rest a moment, to confirm its track
+                    self._wait_until(t_stop + self.tracker.confirm_s)
+                    confirm(t_stop, last)
+                refine = getattr(self.tracker, "refine", None)
+                if refine is not None:  # the yaw from the robot at rest either side
+                    start, last = refine(t0, start, t_stop, last)
+                sd_cm = check_measured(start, last)
             if read_errors is not None:  # the Qik's error byte, after every trial
                 errors = {d: e for d, e in read_errors().items() if e}
                 if errors:
@@ -271,6 +323,8 @@ class RobotTrials:
                     stopped,
                     elapsed,
                     self.trial_s,
+                    sd_cm,
+                    wrap(last.yaw_rad - start.yaw_rad),
                 )
             distance, stopped = self.tracker.final()
         except TrackingLost as e:

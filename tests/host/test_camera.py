@@ -293,12 +293,48 @@ def test_a_trial_through_the_camera_measures_what_the_robot_did(rig, tmp_path):
     assert abs(result.distance_cm - true_cm) * 10 < 3.0  # mm
     p0, p1 = rig.tracker.pose_at(d.t_start), rig.tracker.pose_at(d.t_stop)
     assert abs(wrap(wrap(p1.yaw_rad - p0.yaw_rad) - planar_yaw(a, b))) < 0.05
+    assert result.distance_sd_cm is not None and 0 < result.distance_sd_cm <= 0.3
+    assert abs(wrap(result.turn_rad - planar_yaw(a, b))) < 0.05
     video = tmp_path / "video" / "trial-0000.avi"
     cap = cv2.VideoCapture(str(video))
     n = 0
     while cap.read()[0]:
         n += 1
     assert n >= round(result.duration_s * 30) - 1  # the trial's frames, annotated, at 30 fps
+
+
+@pytest.mark.render
+def test_a_track_that_is_not_the_robot_at_rest_is_refused(rig):
+    """After a gait the robot is watched at rest and found afresh from its cards where they can
+    be read: a track that ran off by a few millimetres (the wrong feet followed) disagrees and
+    is refused; the robot's own track agrees. (In the simulator the struts roll in a gait and
+    turn most cards away, so the robot is put down and watched, its cards up.)"""
+    from dataclasses import replace as change
+
+    from tensegrity.trackers import TrackingLost
+
+    tracker, d = rig.tracker, rig.driver
+    d.reset_for_trial(12)
+    tracker.before_trial()
+    t_stop = d.now()
+    stop = tracker.pose_at(t_stop)
+    d.hold(tracker.confirm_s + 0.05)
+    tracker.confirm(t_stop, stop)
+    frames, gaps, _ = tracker.last_check
+    assert frames >= 10 and len(gaps) >= 5 and np.median(gaps) < 1.5  # checked, and agrees
+    with tracker._cond:  # the same frames, on a track that ran 6 mm off
+        tracker._poses = type(tracker._poses)(
+            (tp, change(f, centre=f.centre + np.r_[0.006, 0.0, 0.0]) if tp > t_stop else f)
+            for tp, f in tracker._poses
+        )
+    with pytest.raises(TrackingLost, match=r"found afresh from its cards, is 6\.\d mm"):
+        tracker.confirm(t_stop, stop)
+    with tracker._cond:  # and one that was found afresh after the stop
+        tracker._poses = type(tracker._poses)(
+            (tp, change(f, track=f.track + 1) if tp > t_stop else f) for tp, f in tracker._poses
+        )
+    with pytest.raises(TrackingLost, match="not where its track put it"):
+        tracker.confirm(t_stop, stop)
 
 
 @pytest.mark.render

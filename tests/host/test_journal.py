@@ -20,6 +20,20 @@ def test_create_append_open(tmp_path):
     assert [json.loads(line)["index"] for line in lines] == [0, 1, 2]
 
 
+def test_a_measured_doubt_and_turn_round_trip_and_their_absence_is_the_old_line():
+    from dataclasses import replace
+
+    plain = record(0)
+    assert "distance_sd_cm" not in plain.to_json() and "turn_rad" not in plain.to_json()
+    camera = replace(plain, distance_sd_cm=0.21, turn_rad=-0.4)
+    line = json.loads(camera.to_json())
+    assert line["distance_sd_cm"] == 0.21 and line["turn_rad"] == -0.4
+    assert TrialRecord.from_dict(line) == camera
+    assert TrialRecord.from_dict(json.loads(plain.to_json())) == plain
+    with pytest.raises(ValueError, match="distance_sd_cm must be a finite number"):
+        TrialRecord.from_dict({**line, "distance_sd_cm": "x"})
+
+
 def test_record_values_by_status():
     assert record(0, "kept", 2.0).value == 2.0
     assert record(0, "zeroed", 2.0).value == 0.0

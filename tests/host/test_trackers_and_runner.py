@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from tensegrity.config import ConfigError, load
 from tensegrity.prompts import ConsoleOperator
-from tensegrity.trackers import TrackingLost, yaw_from_quaternion
+from tensegrity.trackers import Pose, TrackingLost, yaw_from_quaternion
 from tensegrity.trackers.manual import ManualTracker
 from tensegrity.trackers.mocap import MocapTracker
 from tensegrity.trial import RobotTrials, TrialError, TrialResult
@@ -423,8 +423,6 @@ def test_controller_errors_during_a_trial_fail_it():
 def test_a_scheduled_tracker_is_asked_for_each_poll_s_own_time():
     # the simulated world answers late on a busy machine: a poll that asked for "now" after a
     # late answer asked for a later time each time, and a trial's wait grew without bound
-    from tensegrity.trackers import Pose
-
     class Late:
         live = True
         scheduled = True
@@ -446,3 +444,51 @@ def test_a_scheduled_tracker_is_asked_for_each_poll_s_own_time():
     assert len(polls) == 10
     assert polls == pytest.approx([t0 + (k + 1) / 10 for k in range(10)], abs=1e-9)
     assert end >= polls[-1]
+
+
+class Tracked:
+    """A tracker that says its doubt and numbers its tracks, as the camera does: the robot at
+    x = 2 cm a second, found afresh (a new track) at `new_track_at` s, with sd_cm of doubt."""
+
+    live = True
+    scheduled = True
+
+    def __init__(self, sd_cm=0.05, new_track_at=None, yaw_sd=0.01):
+        self.sd, self.new_track_at, self.yaw_sd = sd_cm, new_track_at, yaw_sd
+        self.t0 = None
+        self.confirmed = []
+        self.confirm_s = 0.05
+
+    def pose_at(self, t):
+        self.t0 = t if self.t0 is None else self.t0
+        dt = t - self.t0
+        track = 2 if self.new_track_at is not None and dt >= self.new_track_at else 1
+        return Pose(t, 2.0 * dt, 0.0, 0.0, self.sd, self.yaw_sd, track)
+
+    def pose(self):
+        raise AssertionError("a scheduled tracker is asked pose_at")
+
+    def confirm(self, t_stop, stop):
+        self.confirmed.append((t_stop, stop.track))
+
+    def close(self):
+        pass
+
+
+def test_a_tracker_s_doubt_is_the_trial_s_and_a_lost_track_refuses_it():
+    tracker = Tracked(sd_cm=0.06)
+    r = RobotTrials(Recorder(), tracker, "test", trial_s=1.0).run(np.array([0.5] * 3), 0)
+    assert r.distance_cm == pytest.approx(2.0, abs=0.3)
+    assert r.distance_sd_cm == pytest.approx(math.hypot(0.06, 0.06))
+    assert tracker.confirmed and tracker.confirmed[0][1] == 1  # watched at rest, then kept
+
+    robot = Recorder()
+    with pytest.raises(TrialError, match=r"found afresh during the trial \(track 1 to 2\)"):
+        RobotTrials(robot, Tracked(new_track_at=0.45), "t", trial_s=1.0).run(np.array([0.5] * 3), 0)
+    assert robot.calls[-1] == ("stop",)  # stopped at the poll that saw it: not a trial
+    assert len(robot.calls) == 2
+
+    with pytest.raises(TrialError, match=r"uncertain by 4\.2 mm"):
+        RobotTrials(Recorder(), Tracked(sd_cm=0.3), "t", trial_s=0.3).run(np.array([0.5] * 3), 0)
+    with pytest.raises(TrialError, match=r"yaw is uncertain by 0\.200 rad"):
+        RobotTrials(Recorder(), Tracked(yaw_sd=0.2), "t", trial_s=0.3).run(np.array([0.5] * 3), 0)

@@ -42,7 +42,15 @@ START_FILES = {LOCK_FILE, RUN_FILE + ".tmp"}
 _REQUIRED = ("index", "trial", "x", "status", "wall_time")
 
 
-_OPTIONAL = ("speed_cm_s", "distance_cm", "duration_s", "stopped_on_yaw", "error")
+_OPTIONAL = (
+    "speed_cm_s",
+    "distance_cm",
+    "duration_s",
+    "stopped_on_yaw",
+    "error",
+    "distance_sd_cm",
+    "turn_rad",
+)
 
 
 class JournalError(TensegrityError):
@@ -72,6 +80,10 @@ class TrialRecord:
     status: str
     wall_time: str
     error: str | None = None
+    #: one sd of the distance, where the tracker says its doubt (the camera); else None
+    distance_sd_cm: float | None = None
+    #: the turn from start to stop (rad), where the tracker measures the yaw; else None
+    turn_rad: float | None = None
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -99,6 +111,9 @@ class TrialRecord:
     def to_json(self) -> str:
         d = asdict(self)
         d["x"] = list(self.x)
+        for key in ("distance_sd_cm", "turn_rad"):
+            if d[key] is None:
+                del d[key]  # not measured by this tracker: the line as it always was
         return json.dumps(d, allow_nan=False, separators=(",", ":"))
 
     @classmethod
@@ -138,6 +153,8 @@ class TrialRecord:
                 status=d["status"],
                 wall_time=str(d["wall_time"]),
                 error=error,
+                distance_sd_cm=_opt_number("distance_sd_cm", d.get("distance_sd_cm")),
+                turn_rad=_opt_number("turn_rad", d.get("turn_rad")),
             )
         except JournalError as e:
             raise ValueError(str(e)) from None

@@ -15,10 +15,18 @@ class TrackingLost(TensegrityError):
 
 @dataclass(frozen=True)
 class Pose:
+    """Where the robot is on the floor at t_s. A tracker that knows its doubt says it: one
+    standard deviation of the position (cm, radial) and of the yaw (rad); and a tracker that
+    can lose the robot and find it again numbers its tracks, so that a trial whose start and
+    stop lie on different tracks (the path between them unknown) is refused."""
+
     t_s: float
     x_cm: float
     y_cm: float
     yaw_rad: float
+    sd_cm: float | None = None
+    yaw_sd_rad: float | None = None
+    track: int | None = None
 
 
 class Tracker(Protocol):

@@ -20,6 +20,7 @@ import math
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,10 +32,17 @@ FLOOR_MIN_FRAMES = 5
 WAIT_S = 5.0  # how long a trial waits, before it starts, for the robot to be seen
 MOVED_FRAMES = 15
 MOVED_PX = 3.0
+CONFIRM_S = 0.5  # how long the robot is watched at rest after a gait, to confirm its track
+REST_S = 0.3  # the frames before a gait that saw the robot at rest: its start yaw is theirs
+#: how far a track may lie from the robot found afresh from its cards at rest (the median over
+#: the frames of confirm()): a pose from the feet alone is good to about 2 mm and 0.09 rad
+CHECK_MM = 3.0
+CHECK_RAD = 0.1
 
 
 class CameraTracker:
     live = True
+    confirm_s = CONFIRM_S
 
     def __init__(
         self,
@@ -53,6 +61,7 @@ class CameraTracker:
         self.advance = advance  # fed mode: runs the simulation on to make the next frames
         self.period_s = period_s
         self._poses: deque = deque()
+        self._views: deque = deque()  # (t, detections) of each frame, for confirm()
         self.history_s = history_s
         self._cond = threading.Condition()
         self._last_t: float | None = None  # the newest frame processed
@@ -60,6 +69,7 @@ class CameraTracker:
         self._moved = 0
         self.camera_moves = 0
         self.frames = 0
+        self.floor_frames = 0  # frames that came with the floor located
         self.seen = 0
         self.markers_seen = 0
         self._error: BaseException | None = None
@@ -71,6 +81,9 @@ class CameraTracker:
         self._reference = None  # (R, yaw) of the robot at rest before the trial
         self.last_frame = None
         self.last_detections: dict[int, np.ndarray] = {}
+        #: the last confirm(): frames watched, and the gaps (mm) and turns (rad) between the
+        #: track and the poses found afresh
+        self.last_check: tuple[int, list[float], list[float]] | None = None
         self._thread = None
         if source is not None:
             self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
@@ -98,12 +111,16 @@ class CameraTracker:
         fix = self.locator.locate(seen, t, frame)
         with self._cond:
             self.frames += 1
+            self.floor_frames += self.locator.floor is not None
             self.markers_seen += sum(1 for i in seen if i in self.locator.robot.ids)
             if fix is not None:
                 self.seen += 1
                 self._poses.append((t, fix))
                 while self._poses and self._poses[0][0] < t - self.history_s:
                     self._poses.popleft()
+            self._views.append((t, seen))
+            while self._views and self._views[0][0] < t - self.history_s:
+                self._views.popleft()
             self._last_t = t
             self.last_frame, self.last_detections = frame, seen
             self._cond.notify_all()
@@ -207,7 +224,15 @@ class CameraTracker:
         return wrap(yaw0 + planar_turn(self.locator.robot.ends(), R0, fix.R))
 
     def _pose(self, t: float, fix) -> Pose:
-        return Pose(t, float(fix.centre[0]) * 100, float(fix.centre[1]) * 100, self._yaw(fix))
+        return Pose(
+            t,
+            float(fix.centre[0]) * 100,
+            float(fix.centre[1]) * 100,
+            self._yaw(fix),
+            fix.sd_m * 100,
+            fix.yaw_sd_rad,
+            fix.track,
+        )
 
     def pose(self) -> Pose:
         """The newest pose; TrackingLost if the robot has not been seen for max_age_s."""
@@ -216,11 +241,14 @@ class CameraTracker:
         with self._cond:
             self._check()
             if not self._poses:
-                raise TrackingLost(f"the robot's cards not seen in {self.frames} frames")
+                raise TrackingLost(f"the robot not seen in {self.frames} frames")
             t, fix = self._poses[-1]
             age = self.clock() - t
             if age > self.max_age_s:
-                raise TrackingLost(f"the robot's cards not seen for {age:.2f} s")
+                raise TrackingLost(
+                    f"the robot not seen for {age:.2f} s (neither its cards nor enough of its "
+                    "feet, each matched beyond doubt)"
+                )
             return self._pose(t, fix)
 
     def pose_at(self, t: float) -> Pose:
@@ -243,16 +271,94 @@ class CameraTracker:
             near = [p for p in (before, after) if p is not None and abs(p[0] - t) <= self.max_age_s]
             if not near:
                 raise TrackingLost(
-                    f"the robot's cards not seen within {self.max_age_s:g} s of t = {t:.3f} s"
+                    f"the robot not seen within {self.max_age_s:g} s of t = {t:.3f} s"
                 )
-            if len(near) == 1 or after[0] - before[0] > self.max_age_s:
+            if (
+                len(near) == 1
+                or after[0] - before[0] > self.max_age_s
+                or after[1].track != before[1].track
+            ):
                 tp, fix = min(near, key=lambda p: abs(p[0] - t))
                 return self._pose(t, fix)
             (t0, a), (t1, b) = before, after
             w = (t - t0) / (t1 - t0) if t1 > t0 else 0.0
             x, y = (1 - w) * a.centre[:2] + w * b.centre[:2]
             ya, yb = self._yaw(a), self._yaw(b)
-            return Pose(t, float(x) * 100, float(y) * 100, wrap(ya + w * wrap(yb - ya)))
+            return Pose(
+                t,
+                float(x) * 100,
+                float(y) * 100,
+                wrap(ya + w * wrap(yb - ya)),
+                max(a.sd_m, b.sd_m) * 100,
+                max(a.yaw_sd_rad, b.yaw_sd_rad),
+                a.track,
+            )
+
+    def _mean_yaw(self, t_from: float, t_to: float, pose: Pose) -> Pose:
+        """pose with the yaw of the frames exposed from t_from to t_to on its track, averaged
+        (weighted by their doubt; a frame's error is partly shared with the next, so the
+        average is taken as no surer than half the surest frame)."""
+        with self._cond:
+            fixes = [f for tp, f in self._poses if t_from <= tp <= t_to and f.track == pose.track]
+        if not fixes:
+            return pose
+        yaws = np.array([self._yaw(f) for f in fixes])
+        yaws = pose.yaw_rad + np.array([wrap(y - pose.yaw_rad) for y in yaws])
+        sds = np.array([max(f.yaw_sd_rad, 1e-4) for f in fixes])
+        w = 1 / sds**2
+        mean = float((w * yaws).sum() / w.sum())
+        sd = max(float(1 / math.sqrt(w.sum())), float(sds.min()) / 2)
+        return replace(pose, yaw_rad=wrap(mean), yaw_sd_rad=sd)
+
+    def refine(self, t0: float, start: Pose, t_stop: float, stop: Pose) -> tuple[Pose, Pose]:
+        """The trial's start pose with the yaw of the robot at rest before the gait (the
+        frames of REST_S before it started, its cards read in each); the stop pose as it was.
+        After the stop the robot still turns for a moment (its spin runs down), so the frames
+        after it are no measure of the yaw at the stop; the position stays the one at the
+        gait's start (the robot rocks for a second after it is put down)."""
+        return self._mean_yaw(t0 - REST_S, t0, start), stop
+
+    def confirm(self, t_stop: float, stop: Pose) -> None:
+        """After the gait stopped: watch the robot come to rest for CONFIRM_S, and check the
+        track it was followed on against poses found afresh from its cards alone (readable
+        again at rest). The track came from frame-to-frame matchings of identical feet; a
+        track that took the wrong feet is self-consistent and wrong, and only a pose that owes
+        nothing to it can tell. TrackingLost if the two disagree (their median over the
+        frames by over CHECK_MM or CHECK_RAD), or if the robot was found afresh meanwhile. A
+        robot whose cards cannot be read then (turned away) leaves the track unchecked: its
+        feet were matched only where no other foot could have been taken (struts.py)."""
+        self._wait(
+            lambda: self._last_t is not None and self._last_t >= t_stop + CONFIRM_S,
+            CONFIRM_S + 1.0,
+        )
+        with self._cond:
+            self._check()
+            window = (t_stop, t_stop + CONFIRM_S)
+            track = {tp: f for tp, f in self._poses if window[0] < tp <= window[1]}
+            views = [(tp, v) for tp, v in self._views if tp in track]
+        for fix in track.values():
+            if fix.track != stop.track:
+                raise TrackingLost(
+                    f"the robot at rest after the stop is not where its track put it (found "
+                    f"afresh {fix.track - stop.track} time(s) within {CONFIRM_S:g} s): the "
+                    "feet followed were not its own"
+                )
+        gaps, turns = [], []
+        for tp, seen in views:
+            alone = self.locator.locate_afresh(seen)
+            if alone is None:
+                continue
+            f = track[tp]
+            gaps.append(float(np.linalg.norm(alone.centre[:2] - f.centre[:2])) * 1000)
+            turns.append(abs(wrap(alone.yaw_rad - f.yaw_rad)))
+        self.last_check = (len(views), gaps, turns)
+        if gaps and (np.median(gaps) > CHECK_MM or np.median(turns) > CHECK_RAD):
+            raise TrackingLost(
+                f"the robot at rest after the stop, found afresh from its cards, is "
+                f"{np.median(gaps):.1f} mm and {np.median(turns):.2f} rad from where its track "
+                f"put it (median of {len(gaps)} frames; at most {CHECK_MM:g} mm and "
+                f"{CHECK_RAD:g} rad): the track took the wrong feet"
+            )
 
     # what a user sees
     def stats(self) -> dict[str, float]:
@@ -261,6 +367,8 @@ class CameraTracker:
                 "frames": self.frames,
                 "located": self.seen,
                 "detection_rate": self.seen / self.frames if self.frames else 0.0,
+                "floor_frames": self.floor_frames,
+                "located_share": self.seen / self.floor_frames if self.floor_frames else 0.0,
                 "cards_per_frame": self.markers_seen / self.frames if self.frames else 0.0,
                 "camera_moves": self.camera_moves,
             }
