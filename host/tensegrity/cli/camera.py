@@ -284,8 +284,18 @@ def _check(args) -> int:
             f"({xy[-1, 0] / 10:.1f}, {xy[-1, 1] / 10:.1f}) cm"
         )
     say(f"snapshot: {args.snapshot}")
+    from ..vision.checks import assess
+
+    verdicts = assess(tracker, poses, calib)
+    for v in verdicts:
+        say(v.line())
     tracker.close()
-    return 0 if stats["located"] else 1
+    failed = [v.name for v in verdicts if not v.ok]
+    if failed:
+        say(f"this setup would measure trials wrong or refuse them: {', '.join(failed)}")
+        return 1
+    say("the setup passes: trials can be measured")
+    return 0
 
 
 def _check_snapshot(path: Path) -> None:
