@@ -268,6 +268,134 @@ def learning(runs: int, trials: int, seed: int) -> None:
     )
 
 
+#: the setups a user's table may differ in, each beside the default in one run: the rig's
+#: keyword arguments, the webcam's changes, and the gaits (uniform, or fast: every motor near
+#: full, the gaits learning looks for); "cover" holds a hand over the robot for a second
+CONDITIONS = {
+    "default": {},
+    "light floor": {"rig": {"floor_rgb": (0.82, 0.80, 0.74)}},
+    "wooden floor": {"rig": {"floor_rgb": (0.62, 0.45, 0.28)}},
+    "fast gaits": {"fast": True},
+    "damaged robot": {"rig": {"variant": "damaged"}},
+    "15 fps": {"spec": {"fps": 15.0}},
+    "33 ms exposure": {"spec": {"exposure_s": 0.033}},
+    "JPEG 35": {"spec": {"jpeg_quality": 35}},
+    "640x480": {"spec": {"width": 640, "height": 480}},
+    "1.3 m up": {"spec": {"height_m": 1.3}},
+    "wide lens": {"spec": {"fovy_deg": 75.0}},
+    "hand over it": {"cover": True},
+}
+WRONG_MM, WRONG_RAD = 5.0, 0.05
+
+
+def one_condition(name: str, n_gaits: int, seed: int) -> dict:
+    """n_gaits trials of one condition: measured, refused (with why) and wrong, and the errors
+    of those measured."""
+    from tensegrity.rigs import CameraSimTrials
+    from tensegrity.sim.camera import WebcamSpec
+    from tensegrity.sim.geometry import planar_yaw
+    from tensegrity.trackers import wrap
+    from tensegrity.trial import TrialError
+
+    c = CONDITIONS[name]
+    kw = dict(c.get("rig", {}))
+    variant = kw.pop("variant", "intact")
+    spec = WebcamSpec(seed=seed).with_(**c.get("spec", {}))
+    try:
+        rig = CameraSimTrials(variant, seed, spec=spec, **kw)
+    except Exception as e:  # noqa: BLE001 - a setup that cannot even calibrate is said
+        return {"name": name, "setup": f"{type(e).__name__}: {e}"}
+    # what `camera check` says of the setup, the robot at rest for a second first
+    from tensegrity.vision.checks import assess
+
+    rig.driver.reset_for_trial(10_000)
+    rig.driver.hold(1.0)
+    verdicts = assess(rig.tracker, rig.tracker.recent_poses(1.0), rig.calibration)
+    check = [v.name for v in verdicts if not v.ok]
+    rng = np.random.default_rng(seed)
+    feed = rig.tracker.feed
+    if c.get("cover"):
+
+        def hand(t, frame):  # a hand held over the robot from 1.0 to 2.0 s into each gait
+            d = rig.driver
+            if d.ends_at_start is not None and d.t_start + 1.0 <= t <= d.t_start + 2.0:
+                h, w = frame.shape[:2]
+                frame = frame.copy()
+                frame[h // 2 - 40 : h // 2 + 140, w // 2 - 200 : w // 2 + 60] = (60, 90, 150)
+            feed(t, frame)
+
+        rig.driver.sink = hand
+    out = {"name": name, "measured": 0, "refused": [], "wrong": 0, "dist": [], "yaw": []}
+    out["check"] = check
+    for attempt in range(n_gaits):
+        x = rng.uniform(0.8, 1.0, 3) if c.get("fast") else rng.uniform(0, 1, 3)
+        rig.driver.ends_at_start = None
+        try:
+            result = rig.run(x, attempt)
+        except TrialError as e:
+            out["refused"].append(str(e))
+            continue
+        d = rig.driver
+        a, b = d.ends_at_start, d.ends_at_stop
+        true_cm = float(np.linalg.norm((b[:, :2].mean(0) - a[:, :2].mean(0)) * 100))
+        turn = result.turn_rad  # the trial's own measure of its turn
+        if turn is None:
+            p0, p1 = rig.tracker.pose_at(d.t_start), rig.tracker.pose_at(d.t_stop)
+            turn = wrap(p1.yaw_rad - p0.yaw_rad)
+        de = abs(result.distance_cm - true_cm) * 10
+        ye = abs(wrap(turn - planar_yaw(a, b)))
+        out["measured"] += 1
+        out["dist"].append(de)
+        out["yaw"].append(ye)
+        if de > WRONG_MM or ye > WRONG_RAD:
+            out["wrong"] += 1
+            out.setdefault("wrongs", []).append(f"{de:.1f} mm, {ye:.3f} rad")
+    rig.close()
+    return out
+
+
+def conditions(n_gaits: int, seed: int, names=None) -> None:
+    """Every condition at n_gaits gaits, two at a time (a process each: MuJoCo's GL context
+    and OpenCV are per process)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    names = names or list(CONDITIONS)
+    print(
+        f"{'condition':16s} measured refused wrong  dist median/p90 mm  yaw median rad  "
+        f"(wrong: > {WRONG_MM:g} mm or > {WRONG_RAD:g} rad)",
+        flush=True,
+    )
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        for future in as_completed([pool.submit(one_condition, n, n_gaits, seed) for n in names]):
+            print_condition(future.result())
+
+
+def print_condition(r: dict) -> None:
+    if "setup" in r:
+        print(f"{r['name']:16s} refused at setup: {r['setup']}", flush=True)
+        return
+    n = r["measured"] + len(r["refused"])
+    dist = np.array(r["dist"]) if r["dist"] else np.array([np.nan])
+    yaw = np.array(r["yaw"]) if r["yaw"] else np.array([np.nan])
+    # a setup `camera check` fails need not be measured, but must not be measured wrong
+    ok = r["wrong"] == 0 and (r["measured"] >= 0.9 * n or bool(r["check"]))
+    check = "check FAILS: " + ", ".join(r["check"]) if r["check"] else "check passes"
+    print(
+        f"{r['name']:16s} {r['measured']:3d}/{n:<3d}  {len(r['refused']):3d}    "
+        f"{r['wrong']:3d}    {np.median(dist):5.2f} / {np.percentile(dist, 90):5.2f}"
+        f"        {np.median(yaw):.4f}        {verdict(ok)}  ({check})"
+    )
+    for w in r.get("wrongs", []):
+        print(f"{'':20s}wrong: {w}")
+    reasons: dict[str, int] = {}
+    for e in r["refused"]:
+        key = e.split(": ", 1)[1][:70] if ": " in e else e[:70]
+        reasons[key] = reasons.get(key, 0) + 1
+    for k, v in sorted(reasons.items(), key=lambda kv: -kv[1]):
+        print(f"{'':20s}refused {v}x: {k}")
+    sys.stdout.flush()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -275,11 +403,28 @@ def main(argv=None) -> int:
         default="all",
         choices=["accuracy", "amplitude", "covered", "speed", "learning", "all"],
     )
+    ap.add_argument(
+        "--conditions",
+        nargs="*",
+        metavar="NAME",
+        help="the matrix of setups instead (all, or those named: "
+        + ", ".join(repr(n) for n in CONDITIONS)
+        + "); --gaits each",
+    )
     ap.add_argument("--gaits", type=int, default=30)
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--trials", type=int, default=15)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
+    if a.conditions is not None:
+        unknown = [n for n in a.conditions if n not in CONDITIONS]
+        if unknown:
+            ap.error(f"unknown condition(s) {unknown}; known: {list(CONDITIONS)}")
+        t = time.perf_counter()
+        print(f"== conditions, {a.gaits} gaits each", flush=True)
+        conditions(a.gaits, a.seed, a.conditions or None)
+        print(f"  ({time.perf_counter() - t:.0f} s)", flush=True)
+        return 0
     parts = (
         [a.part] if a.part != "all" else ["speed", "covered", "accuracy", "amplitude", "learning"]
     )

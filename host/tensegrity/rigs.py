@@ -89,6 +89,7 @@ class CameraSimTrials(RobotTrials):
         model: str | None = None,
         calibration=None,
         views: int = 24,
+        floor_rgb: tuple[float, float, float] | None = None,
     ) -> None:
         from .robots.sim import SimDriver  # noqa: F401 (the driver below is one)
         from .sim.camera import SimCamera, SimCameraDriver, WebcamSpec
@@ -106,7 +107,10 @@ class CameraSimTrials(RobotTrials):
         self.sim = SimRobot(variant, params, seed, yaw_rule)
         self.markers = measured_markers(self.sim)
         self.spec = spec or WebcamSpec(seed=seed)
-        self.camera = SimCamera(self.sim, self.spec, Scene(robot_markers=self.markers))
+        scene = Scene(robot_markers=self.markers)
+        if floor_rgb is not None:  # a light or a wooden floor in place of the dark mat
+            scene = Scene(robot_markers=self.markers, floor_rgb=floor_rgb)
+        self.camera = SimCamera(self.sim, self.spec, scene)
         if calibration is None:
             calibration = calibrate(self.camera.board_views(views, seed=seed))
         self.calibration = calibration
