@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import TensegrityError
 from ..robots import check_speeds
+from ..trackers import wrap
 from ..trial import (
     TRIAL_S,
     YAW_RATE_HZ,
@@ -291,6 +292,7 @@ class SimRobot:
             stopped,
             elapsed,
             duration_s,
+            turn_rad=wrap(planar_yaw(start, self.markers())),
         )
         markers = np.argsort(start[:, 2])[-4:]
         amplitude = float((zmax - zmin)[markers].max()) * 100.0
