@@ -230,8 +230,9 @@ def _check(args) -> int:
     import numpy as np
 
     from ..trackers import TrackingLost
-    from ..trackers.camera import CameraTracker, annotate
+    from ..trackers.camera import CameraTracker
     from ..vision.locate import Locator
+    from ..vision.overlay import annotate
     from ..vision.sources import open_source
 
     _check_snapshot(args.snapshot)

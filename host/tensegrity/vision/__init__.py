@@ -5,6 +5,9 @@ markers.py     the marker set on the robot, the markers on the floor, the ChArUc
 calibration.py the camera's intrinsics and lens distortion from views of the board
 locate.py      marker detection, the floor's pose, the robot's pose on the floor
 sources.py     where frames come from: a V4L2 webcam, a video file, an MJPEG stream, a folder
+struts.py      the robot's pose from its cards and feet, with struts that roll, and its doubt
+checks.py      what `tensegrity camera check` decides of a setup
+overlay.py     the frames annotated with what was found, and a trial's video
 
 The tracker (trackers/camera.py) runs these on every frame; the simulated webcam
 (sim/camera.py) renders the same markers, so the same code measures both.
