@@ -304,6 +304,38 @@ def test_a_trial_through_the_camera_measures_what_the_robot_did(rig, tmp_path):
 
 
 @pytest.mark.render
+def test_a_robot_spinning_fast_is_followed_and_one_unseen_while_it_spins_is_refused(rig):
+    """A full-speed gait spins the simulated robot at about 3 rad/s: followed through its spin
+    it is measured right; unseen for a fifth of a second meanwhile (its identical feet then
+    anywhere a third of its symmetry round), the trial is refused, never measured on the feet
+    it happens to find again."""
+    from tensegrity.sim.geometry import planar_yaw
+    from tensegrity.trackers import wrap
+    from tensegrity.trial import TrialError
+
+    x, d = np.array([0.9, 0.99, 0.83]), rig.driver
+    result = rig.run(x, 21)
+    truth = planar_yaw(d.ends_at_start, d.ends_at_stop)
+    assert abs(truth) > 1.0 and result.stopped_on_yaw  # it spun
+    assert abs(wrap(result.turn_rad - truth)) < 0.06
+
+    feed = rig.tracker.feed
+
+    def blind(t, frame):  # the camera sees nothing from 0.3 to 0.5 s into the gait
+        if d.ends_at_start is not None and d.t_start + 0.3 <= t <= d.t_start + 0.5:
+            frame = np.zeros_like(frame)
+        feed(t, frame)
+
+    d.sink = blind
+    try:
+        d.ends_at_start = None
+        with pytest.raises(TrialError, match="found afresh|not seen"):
+            rig.run(x, 21)
+    finally:
+        d.sink = feed
+
+
+@pytest.mark.render
 def test_a_track_that_is_not_the_robot_at_rest_is_refused(rig):
     """After a gait the robot is watched at rest and found afresh from its cards where they can
     be read: a track that ran off by a few millimetres (the wrong feet followed) disagrees and
