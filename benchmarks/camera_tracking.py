@@ -278,6 +278,7 @@ CONDITIONS = {
     "fast gaits": {"fast": True},
     "damaged robot": {"rig": {"variant": "damaged"}},
     "15 fps": {"spec": {"fps": 15.0}},
+    "5 fps": {"spec": {"fps": 5.0}},  # what sim board --camera renders on a software GL
     "33 ms exposure": {"spec": {"exposure_s": 0.033}},
     "JPEG 35": {"spec": {"jpeg_quality": 35}},
     "640x480": {"spec": {"width": 640, "height": 480}},

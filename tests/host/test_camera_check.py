@@ -41,6 +41,7 @@ def test_the_default_setup_passes_every_check(default):
     verdicts, _ = default
     assert {
         "calibration",
+        "frame rate",
         "floor",
         "robot at rest",
         "cards",
@@ -71,6 +72,14 @@ def test_cards_too_small_to_read_fail_with_what_to_change(spec, advice):
     verdicts, _ = watched(spec=spec)
     v = verdicts["cards"]
     assert not v.ok and advice in v.line(), v.line()
+
+
+@pytest.mark.render
+def test_a_slow_camera_fails_with_what_to_change(default):
+    verdicts, _ = watched(seconds=2.0, spec={"fps": 5.0, "exposure_s": 0.016})
+    v = verdicts["frame rate"]
+    assert not v.ok and v.figure.startswith("5.0 frames/s") and "30 frames/s" in v.line()
+    assert default[0]["frame rate"].ok and default[0]["frame rate"].figure.startswith("30.0")
 
 
 @pytest.mark.render

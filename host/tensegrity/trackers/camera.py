@@ -11,7 +11,10 @@ camera that is bumped (the held floor no longer fits its markers) is noticed and
 found again.
 
 A robot not seen for longer than `max_age_s` is TrackingLost, never a distance of 0, and so is
-a trial whose start or stop falls in such a gap.
+a trial whose start or stop falls in such a gap. Each pose carries its doubt and its track
+(vision/locate.py): the trial refuses a start and stop on different tracks, and after the gait
+confirm() checks the track against the robot found afresh from its cards at rest, where they
+can be read; refine() gives the start the yaw of the frames at rest before the gait.
 """
 
 from __future__ import annotations

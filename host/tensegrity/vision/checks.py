@@ -13,7 +13,10 @@ last frame and its detections) and gives a Verdict. The limits come from the tra
 - at rest: a robot located in under 90% of its frames, or whose pose jitters from frame to
   frame by more than 1.5 mm or 0.05 rad (a good setup: 0.5 mm and 0.026 rad; a trial's yaw is
   averaged over the frames at rest either side), measures trials no better;
-- the calibration: over 1 px of reprojection error puts the floor and the robot off by as much.
+- the calibration: over 1 px of reprojection error puts the floor and the robot off by as much;
+- the frame rate: a moving robot is followed from frame to frame by its identical feet; under
+  12 frames a second a full-speed gait turns by a third of the robot's symmetry between frames
+  and its trials are refused (15 fps: 6 of 8 gaits measured; 5 fps: none).
 """
 
 from __future__ import annotations
@@ -33,6 +36,8 @@ MIN_LOCATED = 0.9
 MAX_JITTER_MM = 1.5
 MAX_YAW_JITTER_RAD = 0.05
 MAX_CALIBRATION_PX = 1.0
+#: frames a second, at least: the moving robot is followed from frame to frame by its feet
+MIN_FPS = 12.0
 
 
 @dataclass(frozen=True)
@@ -96,6 +101,18 @@ def assess(tracker, poses, calib) -> list[Verdict]:
                 calib.rms_px <= MAX_CALIBRATION_PX,
                 f"reprojection error {calib.rms_px:.2f} px (at most {MAX_CALIBRATION_PX:g})",
                 "calibrate again with more views, held still, over the whole image",
+            )
+        )
+    times = [t for t, _ in getattr(tracker, "_views", ())]
+    if len(times) >= 2 and times[-1] > times[0]:
+        fps = (len(times) - 1) / (times[-1] - times[0])
+        out.append(
+            Verdict(
+                "frame rate",
+                fps >= MIN_FPS,
+                f"{fps:.1f} frames/s (at least {MIN_FPS:g})",
+                "use a camera mode of 30 frames/s (MJPEG at 1280x720 on most USB webcams), or a "
+                "faster machine",
             )
         )
     floor = loc.floor is not None
