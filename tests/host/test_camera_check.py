@@ -20,7 +20,8 @@ def watched(seconds=1.2, **kw):
 
     spec = WebcamSpec(seed=1).with_(**kw.pop("spec", {}))
     calib = replace(spec.calibration(), rms_px=kw.pop("rms_px", 0.2))
-    rig = CameraSimTrials("intact", 1, spec=spec, calibration=calib, **kw)
+    variant = kw.pop("variant", "intact")
+    rig = CameraSimTrials(variant, 1, spec=spec, calibration=calib, **kw)
     try:
         rig.driver.reset_for_trial(0)
         rig.driver.hold(seconds)
@@ -72,6 +73,14 @@ def test_cards_too_small_to_read_fail_with_what_to_change(spec, advice):
     verdicts, _ = watched(spec=spec)
     v = verdicts["cards"]
     assert not v.ok and advice in v.line(), v.line()
+
+
+@pytest.mark.render
+def test_a_damaged_robot_whose_cards_do_not_fit_its_shape_is_said_so():
+    verdicts, _ = watched(variant="damaged")
+    v = verdicts["robot at rest"]
+    assert not v.ok and "do not fit the robot's shape" in v.line(), v.line()
+    assert "is a spring off" in v.line()
 
 
 @pytest.mark.render

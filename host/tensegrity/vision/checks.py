@@ -127,13 +127,21 @@ def assess(tracker, poses, calib) -> list[Verdict]:
     )
     stats = tracker.stats()
     rate = stats["located_share"]
+    cards = stats.get("cards_per_frame", 0.0)
+    advice = "put the robot in the middle of the view, cards up, in even light"
+    if cards >= 1:  # its cards are read, and do not fix the robot as built
+        advice = (
+            f"its cards are read ({cards:.1f} a frame) but do not fit the robot's shape (cards "
+            "on two struts, or one on a robot lying on a face as built, are needed): is a "
+            "spring off, a card moved, or pair_gap_mm not the robot's?"
+        )
     out.append(
         Verdict(
             "robot at rest",
             rate >= MIN_LOCATED,
             f"located in {rate:.0%} of {stats['floor_frames']} frames with the floor found "
             f"(at least {MIN_LOCATED:.0%})",
-            "put the robot in the middle of the view, cards up, in even light",
+            advice,
         )
     )
     side = card_side_px(tracker.last_detections, loc.robot.ids)
