@@ -135,17 +135,25 @@ MAX_DISTANCE_SD_CM = 0.3
 MAX_YAW_SD_RAD = 0.12
 
 
+def check_track(start, now) -> None:
+    """TrackingLost if the robot was lost and found afresh since the start (the path between,
+    and its yaw, unknown), for a tracker that numbers its tracks."""
+    from .trackers import TrackingLost
+
+    if start.track is not None and now.track != start.track:
+        raise TrackingLost(
+            f"the robot was lost and found afresh during the trial (track {start.track} to "
+            f"{now.track}): the path between, and its yaw, are not known"
+        )
+
+
 def check_measured(start, end) -> float | None:
     """The distance's sd from two poses that carry their doubt (None if they do not);
     TrackingLost if the robot was found afresh between them (the path between unknown) or the
     distance or yaw is less certain than a trial may be."""
     from .trackers import TrackingLost
 
-    if start.track is not None and end.track != start.track:
-        raise TrackingLost(
-            f"the robot was lost and found afresh during the trial (track {start.track} to "
-            f"{end.track}): the path between, and its yaw, are not known"
-        )
+    check_track(start, end)
     if start.sd_cm is None or end.sd_cm is None:
         return None
     sd = math.hypot(start.sd_cm, end.sd_cm)
@@ -290,7 +298,7 @@ class RobotTrials:
                             last = pose_at(t0 + (k + 1) / YAW_RATE_HZ)
                         else:
                             last = self.tracker.pose()
-                        check_measured(start, last)  # the same track, or no yaw to judge by
+                        check_track(start, last)  # the same track, or no yaw to judge by
                         if rule.update(wrap(last.yaw_rad - start.yaw_rad)):
                             stopped = True
                             break
@@ -309,7 +317,7 @@ class RobotTrials:
                     self._wait_until(t_stop + self.tracker.confirm_s)
                     confirm(t_stop, last)
                 refine = getattr(self.tracker, "refine", None)
-                if refine is not None:  # the yaw from the robot at rest either side
+                if refine is not None:  # the start's yaw from the robot at rest before the gait
                     start, last = refine(t0, start, t_stop, last)
                 sd_cm = check_measured(start, last)
             if read_errors is not None:  # the Qik's error byte, after every trial
