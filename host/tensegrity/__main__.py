@@ -4,13 +4,15 @@ import sys
 
 
 def run() -> int:
-    """The command; a Ctrl-C while its modules import is one line too, not a traceback."""
+    """The command; a Ctrl-C while its modules import, or before main() has its own handler in
+    place, is one line too, not a traceback (nothing has run yet: nothing to stop)."""
     try:
         from .cli.main import main
+
+        return main()
     except KeyboardInterrupt:
         print("tensegrity: interrupted", file=sys.stderr)
         return 130
-    return main()
 
 
 if __name__ == "__main__":
