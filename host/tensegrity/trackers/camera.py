@@ -38,9 +38,11 @@ MOVED_PX = 3.0
 CONFIRM_S = 0.5  # how long the robot is watched at rest after a gait, to confirm its track
 REST_S = 0.3  # the frames before a gait that saw the robot at rest: its start yaw is theirs
 #: how far a track may lie from the robot found afresh from its cards at rest (the median over
-#: the frames of confirm()): a pose from the feet alone is good to about 2 mm and 0.09 rad
+#: the frames of confirm()): a pose from the feet alone is good to about 2 mm and 0.09 rad, one
+#: from the cards alone to 0.08 rad in its yaw; a track on the wrong feet is off by a third of
+#: the robot's symmetry (0.5-2 rad) or by the feet's spacing
 CHECK_MM = 3.0
-CHECK_RAD = 0.1
+CHECK_RAD = 0.2
 
 
 class CameraTracker:
