@@ -171,7 +171,7 @@ def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_p
         dec = StreamDecoder()
         s.sendall(b"\x00" + encode("get_info", 0))
         time.sleep(0.3)
-        delays = []
+        delays, acted = [], []
         for k in range(8):
             seq = 1 + k
             t_sent = board.now()
@@ -182,13 +182,20 @@ def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_p
             on = next(i for i, e in enumerate(after) if all(e.energised))
             off = next(e.t_s for e in after[on:] if not any(e.energised))
             delays.append((off - t_sent) * 1000)
+            acted.append((off - after[on].t_s) * 1000)  # from the command's taking effect
             dec.feed(s.recv(65536))
             time.sleep(0.1)
         s.close()
-        # measured from the host's send: transit to the board is in the figure
+        # from the moment the firmware acted on the command (its receipt): the firmware's own
+        # timeout, whatever the machine's load did to the command's transit
+        assert min(acted) >= 235, acted
+        assert statistics.median(acted) <= 250, acted
+        # from the host's send: the transit to the board is in the figure, and on a busy
+        # machine the board's loop reads the socket late (a median of 250.3 ms was seen with
+        # six busy processes beside the suite), which is the scheduler's, not the firmware's
         assert min(delays) >= 240, delays
-        assert statistics.median(delays) <= 250, delays
-        if slowdown() < 1.5:  # on a loaded machine the scheduler may be late, not the firmware
+        assert statistics.median(delays) <= 250 + 5 * (slowdown() - 1), delays
+        if slowdown() < 1.5:
             assert max(delays) <= 252, delays
 
 
