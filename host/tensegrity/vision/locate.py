@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..trackers import wrap
 from . import dictionary, load_cv2
 from .calibration import Calibration
 from .markers import FloorMarkers, RobotMarkers
@@ -171,13 +172,9 @@ def robot_on_floor(robot, floor: Fit, markers: RobotMarkers, track: int = 0) -> 
             dr = np.zeros(3)
             dr[j] = 1e-6
             Rj = floor.R.T @ cv2.Rodrigues((rvec + dr).reshape(3, 1))[0]
-            g[j] = _wrap(planar_yaw_of(Rj, ends) - yaw) / 1e-6
+            g[j] = wrap(planar_yaw_of(Rj, ends) - yaw) / 1e-6
         yaw_sd = math.sqrt(max(float(g @ cov[:3, :3] @ g), 0.0))
     return RobotOnFloor(centre, R, yaw, robot.ids, robot.rms_px, sd, yaw_sd, track)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def planar_yaw_of(R: np.ndarray, ends: np.ndarray) -> float:
@@ -327,7 +324,7 @@ class Locator:
             ahead = robot_on_floor(last, self.floor, self.robot)
             if (
                 np.linalg.norm(fix.centre[:2] - ahead.centre[:2]) > self.max_jump_m / 5
-                or abs(_wrap(fix.yaw_rad - ahead.yaw_rad)) > 0.05
+                or abs(wrap(fix.yaw_rad - ahead.yaw_rad)) > 0.05
             ):
                 self.track += 1
         fix = replace(fix, track=self.track)

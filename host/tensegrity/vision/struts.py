@@ -210,13 +210,8 @@ class StrutFitter:
         lam = 1e-3
         r = self._residuals(x, ids, seen, prior, anchor, feet)
         cost = r @ r
-        eps = np.r_[[1e-6] * 3, [1e-7] * 3, [1e-6] * (x.size - 6)]
         for _ in range(iterations):
-            J = np.empty((r.size, x.size))
-            for j in range(x.size):
-                dx = np.zeros_like(x)
-                dx[j] = eps[j]
-                J[:, j] = (self._residuals(x + dx, ids, seen, prior, anchor, feet) - r) / eps[j]
+            J = self._jacobian(x, r, ids, seen, prior, anchor, feet)
             JtJ = J.T @ J
             g = J.T @ r
             while True:
@@ -235,17 +230,22 @@ class StrutFitter:
                 break
         return x, r
 
-    def _covariance(self, x, ids, seen, prior, anchor=None, feet=None) -> np.ndarray:
-        """The covariance of the pose (rotation vector, t) at the solution x: the inverse of
-        the Gauss-Newton normal matrix, scaled by the residuals' variance where they exceed
-        their nominal size (1 px a card corner, FOOT_PX a foot)."""
-        r = self._residuals(x, ids, seen, prior, anchor, feet)
+    def _jacobian(self, x, r, ids, seen, prior, anchor, feet) -> np.ndarray:
+        """The residuals' Jacobian at x (r: the residuals there), by forward differences."""
         eps = np.r_[[1e-6] * 3, [1e-7] * 3, [1e-6] * (x.size - 6)]
         J = np.empty((r.size, x.size))
         for j in range(x.size):
             dx = np.zeros_like(x)
             dx[j] = eps[j]
             J[:, j] = (self._residuals(x + dx, ids, seen, prior, anchor, feet) - r) / eps[j]
+        return J
+
+    def _covariance(self, x, ids, seen, prior, anchor=None, feet=None) -> np.ndarray:
+        """The covariance of the pose (rotation vector, t) at the solution x: the inverse of
+        the Gauss-Newton normal matrix, scaled by the residuals' variance where they exceed
+        their nominal size (1 px a card corner, FOOT_PX a foot)."""
+        r = self._residuals(x, ids, seen, prior, anchor, feet)
+        J = self._jacobian(x, r, ids, seen, prior, anchor, feet)
         dof = max(r.size - x.size, 1)
         scale = max(1.0, float(r @ r) / dof)
         try:
