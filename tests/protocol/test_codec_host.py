@@ -203,6 +203,33 @@ def test_physical_values_round_half_away_from_zero_as_c_lround():
     assert to_raw("telemetry", dict.fromkeys(_TELEMETRY, 0) | {"ax": 0.0025})["ax"] == 3
 
 
+def test_rounding_is_lround_at_the_ulps_around_every_half():
+    # SPEC.md 5 says C's lround of x * N: exact halves go away from zero, and the doubles next
+    # to a half go to the nearer integer; floor(|x| + 0.5) gave 1 for 0.49999999999999994
+    import math
+    from fractions import Fraction
+
+    from tensegrity.link.codec import round_half_away, to_raw
+
+    def lround(x: float) -> int:  # on exact rationals: no double arithmetic at all
+        f = abs(Fraction(x))
+        r = math.floor(f)
+        r += f - r >= Fraction(1, 2)
+        return r if x >= 0 else -r
+
+    halves = [k + 0.5 for k in range(0, 70000, 7)] + [2.0**e + 0.5 for e in range(1, 52)]
+    for h in halves:
+        for x in (math.nextafter(h, 0), h, math.nextafter(h, math.inf)):
+            for v in (x, -x):
+                assert round_half_away(v) == lround(v), v
+    assert round_half_away(0.49999999999999994) == 0
+    # the board-to-host fields whose x * N lands just below a half
+    zero = dict.fromkeys(_TELEMETRY, 0)
+    assert to_raw("telemetry", zero | {"battery": 0.009999999999999998})["battery"] == 0
+    assert to_raw("telemetry", zero | {"roll": 4.9999999999999996e-05})["roll"] == 0
+    assert to_raw("telemetry", zero | {"roll": -4.9999999999999996e-05})["roll"] == 0
+
+
 def test_physical_values_are_multiplied_by_n_not_divided_by_the_scale():
     # SPEC.md 5: raw = round(x * N) in doubles, N the integer of scale 1/N; x / (1/N) rounds
     # twice and differs near halves (892 of 327,670 set_speeds values)

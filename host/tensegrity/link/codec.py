@@ -186,8 +186,14 @@ def _per_unit(scale: float) -> int:
 
 
 def round_half_away(x: float) -> int:
-    """The nearest integer, halves away from zero (C's lround): SPEC.md 5."""
-    return int(math.floor(abs(x) + 0.5)) * (1 if x >= 0 else -1)
+    """The nearest integer, halves away from zero (C's lround): SPEC.md 5. Exact for every
+    double: |x| - floor(|x|) is computed without rounding, where floor(|x| + 0.5) would round
+    the sum first (0.49999999999999994 + 0.5 is 1.0 in doubles, and lround gives 0)."""
+    a = abs(x)
+    r = math.floor(a)
+    if a - r >= 0.5:
+        r += 1
+    return r if x >= 0 else -r
 
 
 def _phys(r: int, scale: float) -> str:
