@@ -141,14 +141,20 @@ def reset_fault(cause, note):
     """(fault code, detail) for the start after a reset, or None for a start nobody needs
     telling about: power-on, and the resets that were asked for (maintenance, an update).
 
-    Watchdog: fault 2. Any other reset: fault 9 with the cause in the low byte of its detail
-    and, when the supervisor gave up on a task, 1 + that task in the high byte."""
+    The note comes first: the RP2040 resets through its watchdog, so machine.reset() reads
+    back as WDT_RESET there, and only the note tells a reset the firmware made from one its
+    watchdog made. A reset the supervisor made (note "task N"): fault 9 with the cause in the
+    low byte of its detail and 1 + that task in the high byte. Otherwise the watchdog: fault
+    2; power-on: nothing; any other cause (a reset button, mpremote reset): fault 9."""
+    if note in ("maintenance", "update"):
+        return None
+    if note.startswith("task "):
+        return (_FAULT_RESET, ((int(note[5:]) + 1) << 8) | (cause & 0xFF))
     if cause == machine.WDT_RESET:
         return (_FAULT_WATCHDOG_RESET, 0)
-    if note in ("maintenance", "update") or cause == machine.PWRON_RESET:
+    if cause == machine.PWRON_RESET:
         return None
-    task = int(note[5:]) + 1 if note.startswith("task ") else 0
-    return (_FAULT_RESET, (task << 8) | (cause & 0xFF))
+    return (_FAULT_RESET, cause & 0xFF)
 
 
 def _auth():

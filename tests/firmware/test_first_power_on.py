@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from tensegrity.link.codec import StreamDecoder, encode
 from tensegrity.robots.strut import StrutRobot
-from tensegrity.vboard import HARD, VirtualBoard
+from tensegrity.vboard import HARD, WDT, VirtualBoard
 from tensegrity_protocol import schema
 
 from tests.firmware.virtual import make_root, virtual_board, wait, wait_for_tcp
@@ -199,19 +199,24 @@ def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_p
             assert max(delays) <= 252, delays
 
 
-def test_a_reset_by_the_supervisor_reaches_the_next_host_with_its_cause(tmp_path):
-    # 20.7: after repeated task failures the board reset itself and the next host got no fault
-    with virtual_board(tmp_path, telemetry_hz=20) as board:
+@pytest.mark.parametrize("profile", ["virtual", "picow"])
+def test_a_reset_by_the_supervisor_reaches_the_next_host_with_its_cause(tmp_path, profile):
+    # 20.7: after repeated task failures the board reset itself and the next host got no fault.
+    # On the RP2040 (picow) machine.reset() reads back as a watchdog reset: the firmware's own
+    # note still makes it fault 9 with the task, not fault 2
+    cause = WDT if profile == "picow" else HARD
+    with virtual_board(tmp_path, profile, telemetry_hz=20) as board:
         whole = board.imu.read
         board.imu.read = lambda reg, n: b"\x01" if reg == 0x3B else whole(reg, n)
-        wait(lambda: HARD in [c for _, c in board.resets], 20.0, "the supervisor's reset")
+        wait(lambda: cause in [c for _, c in board.resets[1:]], 20.0, "the supervisor's reset")
         board.imu.read = whole
         wait_for_tcp(board.tcp_port, board)
         robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
         try:
             robot.hold(0.3)
             faults = [f.fields() for f in robot.faults if f.fields()["code"] == schema.FAULT_RESET]
-            assert [f["detail"] for f in faults] == [(1 + 1) << 8 | HARD], robot.faults
+            assert [f["detail"] for f in faults] == [(1 + 1) << 8 | cause], robot.faults
+            assert schema.FAULT_WATCHDOG_RESET not in codes(robot)
         finally:
             robot.port.close()
         # a reset into maintenance mode, asked for, is not a fault: and nor is a power-on

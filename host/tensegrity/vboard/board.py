@@ -470,7 +470,9 @@ class VirtualBoard:
             self._wdt_fed = time.monotonic()
         elif op == "R":
             self._record("reset", extra="machine.reset()")
-            self._pending_reset = HARD
+            # the rp2 port resets through the watchdog (watchdog_reboot), and reset_cause() then
+            # says WDT_RESET: it knows only power-on and watchdog (ports/rp2/modmachine.c)
+            self._pending_reset = WDT if self.profile.mcu == "rp2" else HARD
         elif op == "A":
             return f"{self.pin_voltage(int(args[0])):.6f}"
         elif op == "I":
