@@ -161,8 +161,9 @@ class Board:
         self.vals[2] = detail & 0xFFFF
         self._send(_FAULT)
 
-    def log(self, level, text):
-        """A log frame (error paths only: the text is built by the caller)."""
+    def log(self, level, text, reply=False):
+        """A log frame (error paths only: the text is built by the caller); with reply, to
+        the connection whose command is being handled."""
         data = text.encode()
         if len(data) > 200:
             data = data[:200]
@@ -171,7 +172,7 @@ class Board:
             if data and data[-1] >= 0xC0:
                 data = data[:-1]
         self.vals[0] = level
-        self._send(_LOG, data)
+        self._send(_LOG, data, reply)
 
     # receiving
     def _on_refused(self, codec, counter):

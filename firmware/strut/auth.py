@@ -36,7 +36,8 @@ REPLAYED = 3
 
 
 def load_key(path=KEY_PATH):
-    """The board's key, or None (no file: the board takes unsigned commands, as in 1.0)."""
+    """The board's key, or None (no file: the board takes unsigned commands, as in 1.0). A
+    file of another size raises ValueError: see Auth's `why`."""
     try:
         with open(path, "rb") as f:
             key = f.read()
@@ -67,8 +68,13 @@ def _put(b, i, value):
 
 
 class Auth:
-    def __init__(self, key, floor_path=FLOOR_PATH):
-        self.hmac = Hmac(key)
+    """A board's key and replay state. With key None and `why` (its key file is not a key: a
+    write cut short), a board with a key nobody holds, never an unsigned one (SPEC.md 7):
+    every command is refused, and each get_info is told why in a log frame."""
+
+    def __init__(self, key, floor_path=FLOOR_PATH, why=None):
+        self.hmac = None if key is None else Hmac(key)
+        self.why = why
         self.floor_path = floor_path
         self._floor = bytearray(6)  # no counter at or below it is accepted
         self._reserved = bytearray(6)  # what the flash holds: counters up to it need no write
@@ -125,6 +131,8 @@ class Auth:
         """OK, or why the command in pkt is refused (UNSIGNED, BAD_TAG, REPLAYED)."""
         if sig_off < 0:
             return UNSIGNED
+        if self.hmac is None:
+            return BAD_TAG  # no key to check it with: nothing is taken
         mac = self.hmac.mac
         self.hmac.digest(pkt, sig_off + 7)
         diff = 0
@@ -184,6 +192,8 @@ class Auth:
         self.refused = (self.refused + 1) & 0xFFFF
         if c.msg_id == 0x04:  # get_info
             board._send_info()
+            if self.why is not None:
+                board.log(4, self.why, reply=True)
         board._answer(False, c.seq, c.msg_id, 9)  # schema.ERR_AUTH
         now = board.now_ms
         if self._fault_ms is None or ticks_diff(now, self._fault_ms) >= 1000:

@@ -167,7 +167,11 @@ def _auth():
         return None  # no key: unsigned commands, as in protocol 1.0
     from auth import Auth, load_key
 
-    return Auth(load_key())
+    try:
+        return Auth(load_key())
+    except ValueError as e:  # a key file cut short: signed all the same, by a key nobody has
+        return Auth(None, why="%s: every command is refused until tensegrity flash writes "
+                    "the key again" % e)
 
 
 def enter_maintenance():

@@ -146,3 +146,31 @@ def test_without_a_key_a_new_connection_still_takes_over(tmp_path):
         first.pump(0.3)
         assert first.closed
         second.close()
+
+
+def test_a_key_file_cut_short_leaves_a_board_signed_by_a_key_nobody_has(tmp_path):
+    # SPEC.md 7: a key file of another size (a write cut by a power loss) is never "no key":
+    # the board runs the protocol, refuses everything, and tells each get_info why
+    for size in (31, 0):
+        root = tmp_path / f"k{size}" / "board"
+        root.mkdir(parents=True)
+        (root / "tensegrity.key").write_bytes(keys.new_key()[:size])
+        with virtual_board(tmp_path / f"k{size}", tcp=True) as board:
+            peer = Peer(board.tcp_port, Signer(keys.new_key()))
+            seq = peer.send("get_info", signed=False)
+            a = peer.answer(seq)
+            assert a is not None and a.name == "nack" and a.raw[2] == 9, a
+            names = [m.name for m in peer.msgs]
+            assert names[:4] == ["info", "identity", "log", "nack"], names
+            ident = next(m for m in peer.msgs if m.name == "identity").fields()
+            assert ident["signing"] == 1
+            log = next(m for m in peer.msgs if m.name == "log")
+            assert log.raw[0] == 4 and f"holds {size} bytes" in log.tail, log.tail
+            for signed in (True, False):
+                seq = peer.send("set_speeds", signed=signed, m1=0.2, m2=0.2, m3=0.2, ttl_ms=500)
+                a = peer.answer(seq)
+                assert a is not None and a.name == "nack" and a.raw[2] == 9, (signed, a)
+            peer.pump(0.3)
+            assert not any(board.energised())
+            assert not [m for m in peer.msgs if m.name == "telemetry"]
+            peer.close()
