@@ -52,6 +52,13 @@ def _to_127(m):
     return -q if m < 0 else q
 
 
+def _round_up_half(x):
+    """round(x) for x >= 0 with halves up, exactly (C's lround, SPEC.md 5): x + 0.5 would
+    round the sum first (0.49999999999999994 + 0.5 is 1.0 in doubles, where lround gives 0)."""
+    r = int(x)
+    return r + 1 if x - r >= 0.5 else r
+
+
 #: the supervised tasks, as fault FAULT_TASK numbers them in its detail
 TASKS = ("link", "imu", "telemetry", "watchdog")
 
@@ -380,7 +387,7 @@ class Board:
         volts = self.battery()
         self.battery_v = volts
         # telemetry units of 1/50 V, rounded as SPEC.md 5 says (x * N, halves away from zero)
-        self._battery_raw = int(volts * 50 + 0.5) if volts > 0 else 0
+        self._battery_raw = _round_up_half(volts * 50) if volts > 0 else 0
         if not self.battery_low and volts < self.low_battery_v:
             self.battery_low = True
             self.stop()

@@ -74,7 +74,12 @@ def test_run_stops_the_motors_when_its_tasks_end():
 
 def test_the_battery_is_rounded_as_the_spec_rounds_physical_values():
     # SPEC.md 5: round(x * 50), halves away from zero: 3.91 V is 196, not 195 (truncated)
-    for volts, raw in ((3.91, 196), (3.93, 197), (3.7, 185), (0.0, 0)):
+    # and exactly at the ulp below a half: 0.009999999999999998 V x 50 is 0.49999999999999994
+    # (0 by lround; floor(x + 0.5) says 1), on a port whose floats are doubles
+    cases = [(3.91, 196), (3.93, 197), (3.7, 185), (0.0, 0), (0.01, 1)]
+    if 0.009999999999999998 * 50 < 0.5:
+        cases.append((0.009999999999999998, 0))
+    for volts, raw in cases:
         board, link, host, pwms = setup()
         board.battery = lambda: volts
         board.poll(2000)
