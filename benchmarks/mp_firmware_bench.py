@@ -13,6 +13,7 @@ import asyncio  # noqa: E402
 from array import array  # noqa: E402
 
 from app import Board  # noqa: E402
+from links import Link  # noqa: E402
 from motors import DRV8833, Motors  # noqa: E402
 from mpu6050 import MPU6050  # noqa: E402
 from odometry import Odometry  # noqa: E402
@@ -48,15 +49,12 @@ class Bus:
         pass
 
 
-class NullLink:
+class NullLink(Link):
     def readinto(self, buf):
         return None
 
     def write(self, buf, n):
         pass
-
-    def new_session(self):
-        return False
 
 
 motors = Motors([DRV8833(Pwm(), Pwm()) for _ in range(3)])

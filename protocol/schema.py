@@ -5,7 +5,7 @@
 # (the same file, copied to the board by `tensegrity flash`). See SPEC.md beside this file.
 
 VERSION = 1  # the wire version, byte 0 of every packet
-PROTOCOL_MINOR = 3  # SPEC.md's revision: 1.3 (told in the identity message)
+PROTOCOL_MINOR = 4  # SPEC.md's revision: 1.4 (told in the identity message)
 
 # header: version, flags, seq, msg id, payload length; then payload; then (signed frames) the
 # signature trailer; then CRC-32 (LE) as the last 4 bytes

@@ -8,7 +8,7 @@ from array import array
 from time import ticks_add, ticks_diff
 
 import schema
-from codec import C_FLAGS, C_LENGTH, C_RANGE, C_UNKNOWN, C_VERSION, SCHEMA_HASH, Codec
+from codec import C_FLAGS, C_LENGTH, C_RANGE, C_UNKNOWN, C_VERSION, SCHEMA_HASH, Codec, Stream
 from micropython import const
 from seqfilter import ACT, DROP, REACK, SeqFilter
 from version import VERSION as FW_VERSION
@@ -81,8 +81,8 @@ class Board:
         reboot=None,
         auth=None,
     ):
-        # .readinto(buf) -> n or None; .write(buf, n), .reply(buf, n); .new_session(),
-        # .authenticated()
+        # links.Link: .readinto(buf) -> n or None and .src; .write(buf, n), .reply(buf, n);
+        # .opened(), .held(), .authenticated(); .slots connections at most
         self.link = link
         self.motors = motors
         self.imu = imu
@@ -91,10 +91,16 @@ class Board:
         self.board_id = board_id
         self.name = name.encode()
         self.codec = Codec(self._on_message, self._on_refused)
+        # each connection its own decoder state and counters, and its own numbering of the
+        # frames the board sends it (SPEC.md 4): slot 0 the holder, slot 1 a TCP newcomer
+        self.streams = [self.codec.stream]
+        if link.slots > 1:
+            self.streams.append(Stream())
         self.filter = SeqFilter()
         self.rx = bytearray(64)
         self.vals = array("i", [0] * 24)
-        self.seq = 0
+        self.seq = 0  # the holder's numbering
+        self.seq1 = 0  # a newcomer's
         self.now_ms = 0
         self.boot_ms = None  # the clock at the first poll: board_ms counts from there
         self.default_ttl_ms = default_ttl_ms
@@ -141,14 +147,22 @@ class Board:
 
     # sending
     def _send(self, msg_id, tail=None, reply=False):
-        n = self.codec.encode(msg_id, self.seq, self.vals, tail, clamp=msg_id == _TELEMETRY)
-        self.seq = (self.seq + 1) & 0xFF
-        if reply:  # an answer: back where its command came from (TCP: a newcomer's to it)
+        """To the holder, or (reply) back where the command being handled came from (TCP: a
+        newcomer's answers to it), numbered in that connection's own seq."""
+        to = self.link.src if reply else 0
+        if to:
+            seq = self.seq1
+            self.seq1 = (seq + 1) & 0xFF
+        else:
+            seq = self.seq
+            self.seq = (seq + 1) & 0xFF
+        n = self.codec.encode(msg_id, seq, self.vals, tail, clamp=msg_id == _TELEMETRY)
+        if to:
             self.link.reply(self.codec.tx, n)
         else:
             self.link.write(self.codec.tx, n)
 
-    def _answer(self, ok, seq, msg_id, error=0, record=False):
+    def _answer(self, ok, seq, msg_id, error=0, record=False, reply=True):
         if record:  # the answer to the command last acted on: a retry of it gets it again
             self.answer_id = msg_id
             self.answer_error = 0 if ok else error
@@ -157,16 +171,34 @@ class Board:
         self.vals[0] = seq
         self.vals[1] = msg_id
         if ok:
-            self._send(_ACK, None, True)
+            self._send(_ACK, None, reply)
         else:
             self.vals[2] = error
-            self._send(_NACK, None, True)
+            self._send(_NACK, None, reply)
 
-    def fault(self, code, detail=0):
-        self.vals[0] = code
-        self.vals[1] = self.uptime_ms(self.now_ms)
-        self.vals[2] = detail & 0xFFFF
-        self._send(_FAULT)
+    def fault(self, code, detail=0, keep=False):
+        """A fault, to the host that holds the link; one no host hears (nobody holds it), or one
+        the host may miss (keep: a link loss), waits for the next session (SPEC.md 4)."""
+        at = self.uptime_ms(self.now_ms)
+        detail &= 0xFFFF
+        held = self.link.held()
+        if held:
+            self.vals[0] = code
+            self.vals[1] = at
+            self.vals[2] = detail
+            self._send(_FAULT)
+        if keep or not held:
+            self._keep(code, at, detail)
+
+    def _keep(self, code, at_ms, detail):
+        """A fault for the next session: the latest of each code, four codes at most."""
+        pending = self.pending
+        for k in range(len(pending)):
+            if pending[k][0] == code:
+                pending[k] = (code, at_ms, detail)
+                return
+        if len(pending) < 4:
+            pending.append((code, at_ms, detail))
 
     def log(self, level, text, reply=False):
         """A log frame (error paths only: the text is built by the caller); with reply, to
@@ -199,7 +231,15 @@ class Board:
                 self.auth.refuse(self, c)  # nack 9, counted, reported; nothing done
                 return
             if self.link.authenticated():
-                # a TCP host's first authenticated command: the link and a session are its
+                # a TCP newcomer's first authenticated command: it holds the link now, with
+                # its own decoder and numbering, and a session of its own
+                s = self.streams
+                held = s[0]
+                s[0] = s[1]
+                s[1] = held
+                held.reset()
+                self.seq = self.seq1
+                self.seq1 = 0
                 self.new_session()
                 self.filter.last = -1
         # get_info opens a host's session: acted on whatever its seq (it actuates nothing), and
@@ -304,8 +344,14 @@ class Board:
         if not ok and self.imu is not None:
             self.imu.cancel_calibration()
         if seq >= 0:
+            # to the holder, whose command it was: not to whoever sent the bytes read last
             self._answer(
-                ok, seq, _CALIBRATE_IMU, 0 if ok else schema.ERR_IMU, record=seq == self.filter.last
+                ok,
+                seq,
+                _CALIBRATE_IMU,
+                0 if ok else schema.ERR_IMU,
+                record=seq == self.filter.last,
+                reply=False,
             )
             if not ok:
                 self.log(3, "IMU calibration failed (%s): the gyro bias is unchanged" % why)
@@ -340,14 +386,26 @@ class Board:
         self.now_ms = now_ms
         if self.boot_ms is None:
             self.boot_ms = now_ms
-        if self.link.new_session():  # a new TCP host: its numbering starts afresh (SPEC.md 4)
-            self.new_session()
-            self.filter.last = -1
+        link = self.link
+        opened = link.opened()
+        if opened:
+            # a new connection: its bytes, counters and numbering start afresh (SPEC.md 4)
+            for slot in range(2):
+                if opened & (1 << slot):
+                    self.streams[slot].reset()
+            if opened & 1:  # a new TCP host on a board without a key: a session is its
+                self.seq = 0
+                self.new_session()
+                self.filter.last = -1
+            if opened & 2:
+                self.seq1 = 0
+        codec = self.codec
         for _ in range(_READS_PER_POLL):  # bounded: a flood of frames must not starve the rest
-            n = self.link.readinto(self.rx)
+            n = link.readinto(self.rx)
             if not n:
                 break
-            self.codec.feed(self.rx, n)
+            codec.use(self.streams[link.src])
+            codec.feed(self.rx, n)
         if self.running():
             # stopped by link_timeout_ms after the last acked command arrived, at the latest:
             # the check runs every poll (2 ms), so it fires up to _STOP_EARLY_MS before that
@@ -358,11 +416,8 @@ class Board:
             if quiet:
                 self.stop()
                 self.link_losses += 1
-                self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms)
-                if len(self.pending) < 4:  # the host is likely gone: tell the next one too
-                    self.pending.append(
-                        (schema.FAULT_LINK_LOST, self.uptime_ms(now_ms), self.link_timeout_ms)
-                    )
+                # the host is likely gone: the next session is told too
+                self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms, keep=True)
             elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:
                 self.stop()
         if self.battery is not None and (
@@ -397,7 +452,9 @@ class Board:
 
     def telemetry(self, now_ms):
         """Encode and send one telemetry frame (no allocation; values beyond a field's range
-        are clamped to it, never refused)."""
+        are clamped to it, never refused); none while no host holds the link."""
+        if not self.link.held():
+            return
         v = self.vals
         v[0] = self.uptime_ms(now_ms)
         imu = self.imu
@@ -422,8 +479,9 @@ class Board:
         v[13] = _to_127(m[1])
         v[14] = _to_127(m[2])
         v[15] = self._battery_raw
-        # frames dropped unanswered (SPEC.md 5): framing, short, crc and oversize
-        c = self.codec.counters
+        # frames the holder's connection had dropped unanswered (SPEC.md 5): framing, short,
+        # crc and oversize
+        c = self.streams[0].counters
         v[16] = (c[1] + c[2] + c[3] + c[9]) & 0xFF
         v[17] = self.link_losses & 0xFF
         self._send(_TELEMETRY)

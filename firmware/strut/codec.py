@@ -373,6 +373,26 @@ def release_schema():
             delattr(schema, name)
 
 
+class Stream:
+    """One connection's side of the decoder: its unfinished frame and its counters. A board
+    keeps one per connection (SPEC.md 3), so that what one host sends never changes what
+    another's bytes mean."""
+
+    def __init__(self):
+        self.rx = bytearray(_MAX_FRAME)
+        self.rn = 0
+        self.discard = False
+        self.counters = array("I", [0] * 10)
+
+    def reset(self):
+        """As new: a new connection's bytes start at a frame boundary, its counters at 0."""
+        self.rn = 0
+        self.discard = False
+        c = self.counters
+        for k in range(10):
+            c[k] = 0
+
+
 class Codec:
     """Streaming decoder and encoder. `handler(codec)` is called for each valid message.
 
@@ -385,14 +405,12 @@ class Codec:
         # called with (codec, counter) for frames that passed the CRC but were refused
         # (version, flags, unknown id, length, range): seq and msg_id are set, so it can nack
         self.error_handler = error_handler
-        self.rx = bytearray(_MAX_FRAME)
-        self.rn = 0
-        self.discard = False
+        self.stream = Stream()  # use() selects another connection's
+        self.counters = self.stream.counters
         self.pkt = bytearray(_MAX_FRAME)
         self.tx = bytearray(_MAX_FRAME + 1)
         self.txpkt = bytearray(_MAX_PACKET)
         self.vals = array("i", [0] * _MAX_FIELDS)
-        self.counters = array("I", [0] * 10)
         self.msg_id = 0
         self.seq = 0
         self.flags = 0
@@ -404,31 +422,37 @@ class Codec:
         self.big = 0  # a 64-bit field (info.board_id), decoded outside the zero-allocation path
         self.clamped = 0
 
+    def use(self, stream):
+        """Decode the next bytes fed as `stream`'s (a connection's own frame and counters)."""
+        self.stream = stream
+        self.counters = stream.counters
+
     def feed(self, data, n=-1):
-        """Feed data[0:n]; returns the number of valid messages handled."""
+        """Feed data[0:n] to the stream in use; returns the number of valid messages handled."""
         if n < 0:
             n = len(data)
+        s = self.stream  # the handler may move it to another slot: these bytes stay its own
         got = 0
         i = 0
         while i < n:
             j = _find0(data, i, n)
             k = j - i
-            if not self.discard:
-                if self.rn + k > _MAX_FRAME - 1:
-                    self.discard = True
-                    self.rn = 0
-                    self.counters[C_OVERSIZE] += 1
+            if not s.discard:
+                if s.rn + k > _MAX_FRAME - 1:
+                    s.discard = True
+                    s.rn = 0
+                    s.counters[C_OVERSIZE] += 1
                     self.last_error = C_OVERSIZE
                 else:
-                    _copy(self.rx, self.rn, data, (i << 16) | k)
-                    self.rn += k
+                    _copy(s.rx, s.rn, data, (i << 16) | k)
+                    s.rn += k
             if j < n:
-                if self.discard:
-                    self.discard = False
-                elif self.rn:
-                    if self._frame():
+                if s.discard:
+                    s.discard = False
+                elif s.rn:
+                    if self._frame(s):
                         got += 1
-                self.rn = 0
+                s.rn = 0
             i = j + 1
         return got
 
@@ -439,9 +463,9 @@ class Codec:
             self.error_handler(self, c)
         return False
 
-    def _frame(self):
+    def _frame(self, s):
         pkt = self.pkt
-        n = _cobs_decode(self.rx, self.rn, pkt)
+        n = _cobs_decode(s.rx, s.rn, pkt)
         if n < 0:
             return self._fail(C_FRAMING)
         if n < _HEADER_LEN + _CRC_LEN:

@@ -1,18 +1,41 @@
 # The byte links the framed protocol travels over: UART (serial radios), USB CDC (stdio), TCP.
-# Each has readinto(buf) -> bytes read or None (never blocks), write(buf, n) (reply(buf, n) for
-# an answer, to the connection its command came from), new_session() -> True once after another
-# host has connected (TCP), and authenticated() -> True when a command just authenticated
-# starts a connection's session (TCP on a board with a key). Nothing allocates per
-# frame: writes pass (buf, n) to the stream, polls use ipoll. No write blocks: a frame the link
-# cannot take now is dropped whole (counted in `dropped`; the board never retries, and the host
-# sees the gap in the board's seq), so that a host that stops reading stalls no task.
+#
+# A link has one or two connections (`slots`): slot 0 is the host that holds the link (telemetry
+# and faults go to it), slot 1 a TCP newcomer on a board with a key, heard and answered on its
+# own connection until a command from it authenticates (SPEC.md 4). readinto(buf) -> bytes read
+# or None (never blocks), and `src` is the slot they came from, so that each connection has its
+# own decoder and its own numbering; write(buf, n) goes to the holder, reply(buf, n) to `src`;
+# opened() -> bit k set when slot k has a new connection since the last call; authenticated()
+# -> True when the newcomer whose command just authenticated now holds the link; held() ->
+# whether a host holds it. Nothing allocates per frame: writes pass (buf, n) to the stream,
+# polls use ipoll. No write blocks: a frame the link cannot take now is dropped whole (counted
+# in `dropped`; the board never retries, and the host sees the gap in the board's seq), so that
+# a host that stops reading stalls no task.
 
 
-class UartLink:
+class Link:
+    """What a link with one host has: that host holds it, and everything goes to it."""
+
+    slots = 1
+    src = 0
+    dropped = 0
+
+    def opened(self):
+        return 0
+
+    def held(self):
+        return True
+
+    def authenticated(self):
+        return False
+
+    def reply(self, buf, n):
+        self.write(buf, n)  # one host: answers go where everything goes
+
+
+class UartLink(Link):
     """A UART: its transmit never waits on the far end (a serial radio or a USB bridge takes
     every byte at the baud rate), and telemetry is capped to what the baud rate carries."""
-
-    dropped = 0
 
     def __init__(self, uart, baud=0):
         self.uart = uart
@@ -26,16 +49,9 @@ class UartLink:
     def write(self, buf, n):
         self.uart.write(buf, n)
 
-    def new_session(self):
-        return False
-
-    reply = write  # one host: answers go where everything goes
-
-    def authenticated(self):
-        return False
 
 
-class StdioLink:
+class StdioLink(Link):
     """USB CDC through stdin/stdout (the REPL must not be using it: main.py runs instead).
 
     Ctrl-C (0x03) is a data byte here: a frame holds one wherever a seq, a counter or a COBS
@@ -99,27 +115,23 @@ class StdioLink:
                 return
         self.dropped += 1
 
-    def new_session(self):
-        return False
-
-    reply = write  # one host: answers go where everything goes
-
-    def authenticated(self):
-        return False
 
 
-class TcpLink:
+class TcpLink(Link):
     """A TCP server for one host at a time (Wi-Fi boards, and the virtual board).
 
     Without a key, a new connection replaces the old one and starts a new session (the old
     host's gait stops), as anyone may stop such a board. On a board with a key (`guarded`,
-    set by the board) a connection takes nothing until a command from it passes
-    authentication (SPEC.md 4): until then the host that holds the link keeps it and its gait,
-    the newcomer is heard and answered on its own connection (a nack 9 for what it cannot
-    sign), and a newer newcomer replaces it. Its first authenticated command closes the old
-    connection and opens its session: a host whose connection broke gets back in so.
+    set by the board) no connection holds the link before a command from it passes
+    authentication (SPEC.md 4): a new connection is a newcomer (slot 1), heard and answered on
+    its own connection (a nack 9 for what it cannot sign), and given no telemetry or fault; a
+    newer newcomer replaces it; the host that holds the link keeps it and its gait meanwhile.
+    The newcomer's first authenticated command closes the holder's connection and makes the
+    newcomer the holder: a host whose connection broke gets back in so. When the holder's
+    connection closes, nobody holds the link until then.
     """
 
+    slots = 2
     guarded = False
 
     def __init__(self, port, host="0.0.0.0"):
@@ -133,12 +145,11 @@ class TcpLink:
         self.server.setblocking(False)
         self._poll = select.poll()
         self._poll.register(self.server, select.POLLIN)
-        self.conn = None  # the host that holds the link: telemetry and faults go to it
-        self.cand = None  # guarded: a newcomer not yet authenticated
-        self._src = None  # the connection the bytes being handled came from: answers go back
-        self._trusted = False  # conn has sent an authenticated command (guarded)
+        self.conn = None  # slot 0: the host that holds the link
+        self.cand = None  # slot 1 (guarded): a newcomer not yet authenticated
+        self.src = 0  # the slot the bytes read last came from: answers go back there
+        self._opened = 0
         self._turn = 0
-        self._new = False
         # a non-blocking socket may take part of a frame (lwIP's send buffer): the rest waits
         # here and goes first next time, so that the stream stays whole
         self._rest = bytearray(300)
@@ -153,42 +164,41 @@ class TcpLink:
             except OSError:
                 return
             conn.setblocking(False)
-            if self.guarded and self.conn is not None:
+            if self.guarded:
                 if self.cand is not None:
                     self.cand.close()
                 self.cand = conn
+                self._opened |= 2
                 continue
             if self.conn is not None:
                 self.conn.close()
             self.conn = conn
-            self._trusted = False
             self._rest_n = 0  # the rest of a frame to the old host is not the new one's
-            self._new = not self.guarded
+            self._opened |= 1
 
-    def new_session(self):
-        """True once after a new host connected (accepted here, before its bytes are read);
-        guarded, never: authenticated() says when a connection's session starts."""
+    def opened(self):
+        """Bit 0: a new host holds the link (no key: its session starts); bit 1: a new
+        newcomer (a key). Accepted here, before any of its bytes are read."""
         self._accept()
-        new, self._new = self._new, False
-        return new
+        o = self._opened
+        self._opened = 0
+        return o
+
+    def held(self):
+        return self.conn is not None
 
     def authenticated(self):
         """A command from the connection being read passed authentication: True if that
-        starts its session (a newcomer now holds the link, or its holder's first such
-        command)."""
-        src = self._src
-        if src is not None and src is self.cand:
-            if self.conn is not None:
-                self.conn.close()
-            self.conn = src
-            self.cand = None
-            self._rest_n = 0
-            self._trusted = True
-            return True
-        if src is not None and src is self.conn and not self._trusted:
-            self._trusted = True
-            return True
-        return False
+        connection is the newcomer, which now holds the link (the old holder's is closed)."""
+        if self.src != 1 or self.cand is None:
+            return False
+        if self.conn is not None:
+            self.conn.close()
+        self.conn = self.cand
+        self.cand = None
+        self._rest_n = 0
+        self.src = 0
+        return True
 
     def _close(self, sock):
         sock.close()
@@ -196,10 +206,9 @@ class TcpLink:
             self.conn = None
         if sock is self.cand:
             self.cand = None
-        if sock is self._src:
-            self._src = None
 
-    def _read(self, sock, buf):
+    def _read(self, slot, buf):
+        sock = self.cand if slot else self.conn
         if sock is None:
             return None
         try:
@@ -210,25 +219,27 @@ class TcpLink:
             self._close(sock)
             return None
         if n:
-            self._src = sock
+            self.src = slot
         return n
 
     def readinto(self, buf):
         self._turn ^= 1  # the holder and a newcomer take turns: neither starves the other
         if self._turn:
-            return self._read(self.conn, buf) or self._read(self.cand, buf)
-        return self._read(self.cand, buf) or self._read(self.conn, buf)
+            return self._read(0, buf) or self._read(1, buf)
+        return self._read(1, buf) or self._read(0, buf)
 
     def reply(self, buf, n):
         """An answer: to the connection whose command it answers."""
-        src = self._src
-        if src is None or src is not self.cand:
+        if self.src == 0:
             self.write(buf, n)
             return
+        sock = self.cand
+        if sock is None:
+            return
         try:
-            k = src.write(buf, n)
+            k = sock.write(buf, n)
         except OSError:
-            self._close(src)
+            self._close(sock)
             return
         if k != n:
             self.dropped += 1  # a newcomer's answer is small; if its socket is full, it goes

@@ -4,10 +4,11 @@ from array import array
 from app import Board
 from codec import Codec
 from fakes import FakePWM
+from links import Link
 from motors import DRV8833, Motors
 
 
-class FakeLink:
+class FakeLink(Link):
     def __init__(self):
         self.inbox = bytearray()
         self.out = []
@@ -23,17 +24,11 @@ class FakeLink:
     def write(self, buf, n):
         self.out.append(bytes(buf[:n]))
 
-    session = False
+    session = False  # True: another host connected (as a TCP link without a key says)
 
-    def new_session(self):
+    def opened(self):
         new, self.session = self.session, False
-        return new
-
-    def reply(self, buf, n):
-        self.write(buf, n)
-
-    def authenticated(self):
-        return False
+        return 1 if new else 0
 
 
 def sign(key, data):

@@ -2,6 +2,7 @@
 import gc
 
 from board_helpers import setup
+from links import Link
 
 
 def test_imu_odometry_and_telemetry_allocate_nothing():
@@ -19,25 +20,12 @@ def test_imu_odometry_and_telemetry_allocate_nothing():
     board.imu = MPU6050(bus)
     board.odometry = Odometry()
 
-    class Null:
+    class Null(Link):
         def readinto(self, buf):
             return None
 
         def write(self, buf, n):
             pass
-
-        def new_session(self):
-            return False
-
-
-        def reply(self, buf, n):
-
-            pass
-
-
-        def authenticated(self):
-
-            return False
 
     board.link = Null()
     for k in range(50):
@@ -59,12 +47,12 @@ def test_tcp_link_polls_allocate_nothing():
     link = TcpLink(0, "127.0.0.1")  # port 0: any free one; nobody connects
     buf = bytearray(64)
     for _ in range(10):
-        link.new_session()
+        link.opened()
         link.readinto(buf)
     gc.collect()
     a = gc.mem_alloc()
     for _ in range(500):
-        link.new_session()
+        link.opened()
         link.readinto(buf)
     assert gc.mem_alloc() - a == 0, gc.mem_alloc() - a
     link.server.close()
@@ -87,7 +75,7 @@ def test_clamped_encoding_allocates_nothing():
     assert gc.mem_alloc() - a == 0, gc.mem_alloc() - a
 
 
-class Replay:
+class Replay(Link):
     """A link that hands out prepared bytes and drops what the board sends: no allocation."""
 
     def __init__(self, data):
@@ -106,18 +94,6 @@ class Replay:
     def write(self, buf, n):
         pass
 
-    def new_session(self):
-        return False
-
-
-    def reply(self, buf, n):
-
-        pass
-
-
-    def authenticated(self):
-
-        return False
 
 
 def test_signed_commands_allocate_nothing():

@@ -4,6 +4,7 @@ import gc
 
 import schema
 from board_helpers import setup
+from links import Link
 from motors import FULL
 
 
@@ -21,25 +22,12 @@ def test_get_info():
 def test_telemetry_allocates_nothing_per_frame():
     board, link, host, pwms = setup()
 
-    class Null:
+    class Null(Link):
         def readinto(self, buf):
             return None
 
         def write(self, buf, n):
             pass
-
-        def new_session(self):
-            return False
-
-
-        def reply(self, buf, n):
-
-            pass
-
-
-        def authenticated(self):
-
-            return False
 
     board.link = Null()
     for k in range(20):
