@@ -15,7 +15,7 @@ from hmac256 import Hmac
 from micropython import const
 
 KEY_PATH = "tensegrity.key"
-FLOOR_PATH = "tensegrity.ctr"
+FLOOR_PATH = "tensegrity.ctr"  # and FLOOR_PATH + ".b": see Floor
 _KEY_LEN = const(32)
 _TAG_LEN = const(6)
 _MAX_LINKS = const(8)
@@ -48,6 +48,66 @@ def load_key(path=KEY_PATH):
     return key
 
 
+# The counter floor in flash, crash-safe on littlefs and FAT alike (SPEC.md 7).
+#
+# Two files, `path` (A) and `path` + ".b" (B), each "V\nV\n": the value twice, so that a
+# file cut short, or one a bad sector changed, does not read as a smaller floor. A new value
+# goes to the file that does not hold the newest (B when neither does), in place, never by a
+# rename: MicroPython's rename on FAT removes the target first, and a cut between the two left
+# no floor at all. A cut mid-write spoils only the file being written; the other still holds
+# the last value written, which covers every counter acted on (it is written before acting).
+# The floor is the newest valid value. No valid value while A exists is a lost floor (A only
+# ever goes bad by corruption): the board then refuses every command (Auth's `why`). No file,
+# or a spoilt B alone (the first write of a new key, cut), is a key no command was taken with:
+# 0. A is also read as 1.3's file, "V\n", whole.
+class Floor:
+    def __init__(self, path=FLOOR_PATH, files=None):
+        self.paths = (path, path + ".b")
+        self.files = files  # None: the board's own; tests give one that cuts the power
+        self.lost = False
+
+    def _text(self, path):
+        if self.files is not None:
+            return self.files.read(path)
+        try:
+            with open(path) as f:
+                return f.read()
+        except OSError:
+            return None
+
+    def _parse(self, text, old_form):
+        if text is None:
+            return None
+        lines = text.split("\n")
+        if len(lines) == 3 and lines[2] == "" and lines[0] == lines[1] and lines[0].isdigit():
+            return int(lines[0])
+        if old_form and len(lines) == 2 and lines[1] == "" and lines[0].isdigit():
+            return int(lines[0])
+        return -1
+
+    def read(self):
+        """The floor (0: none yet); sets `lost` when the files hold none that can be trusted."""
+        a = self._parse(self._text(self.paths[0]), True)
+        b = self._parse(self._text(self.paths[1]), False)
+        self._values = [a, b]
+        best = max(a if a is not None else -1, b if b is not None else -1)
+        self.lost = best < 0 and a is not None
+        return max(best, 0)
+
+    def write(self, value):
+        a, b = self._values
+        valid_a = a is not None and a >= 0
+        valid_b = b is not None and b >= 0
+        k = 1 if valid_a and (not valid_b or b <= a) else (0 if valid_b else 1)
+        text = "%d\n%d\n" % (value, value)
+        if self.files is not None:
+            self.files.write(self.paths[k], text)
+        else:
+            with open(self.paths[k], "w") as f:
+                f.write(text)
+        self._values[k] = value
+
+
 def _cmp(a, ai, b, bi):
     """Compare the 48-bit little-endian counters a[ai:ai+6] and b[bi:bi+6]: -1, 0 or 1."""
     for i in range(5, -1, -1):
@@ -70,15 +130,21 @@ def _put(b, i, value):
 class Auth:
     """A board's key and replay state. With key None and `why` (its key file is not a key: a
     write cut short), a board with a key nobody holds, never an unsigned one (SPEC.md 7):
-    every command is refused, and each get_info is told why in a log frame."""
+    every command is refused, and each get_info is told why in a log frame; so too with a
+    lost floor (Floor)."""
 
-    def __init__(self, key, floor_path=FLOOR_PATH, why=None):
+    def __init__(self, key, floor_path=FLOOR_PATH, why=None, files=None):
         self.hmac = None if key is None else Hmac(key)
         self.why = why
-        self.floor_path = floor_path
+        self.store = Floor(floor_path, files)
         self._floor = bytearray(6)  # no counter at or below it is accepted
         self._reserved = bytearray(6)  # what the flash holds: counters up to it need no write
-        self.floor = self._read_floor()
+        self.floor = self.store.read()
+        if self.store.lost and why is None:
+            self.why = (
+                "the counter floor in %s is unreadable: every command is refused until "
+                "tensegrity flash writes a new key" % self.store.paths[0]
+            )
         self.reserved = self.floor
         self.step = RESERVE_FIRST  # the next reservation, ahead of the counter that needs it
         # per link: its id, then the last counter accepted from it (6 bytes); _links in use
@@ -112,27 +178,15 @@ class Auth:
         """As after a reboot: only the floor is left."""
         self._links = 0
 
-    def _read_floor(self):
-        try:
-            with open(self.floor_path) as f:
-                return int(f.read().strip())
-        except (OSError, ValueError):
-            return 0
-
     def _write_floor(self, value):
-        tmp = self.floor_path + ".new"
-        with open(tmp, "w") as f:
-            f.write("%d\n" % value)
-        import os
-
-        os.rename(tmp, self.floor_path)  # atomic on littlefs and FAT: the old floor or the new
+        self.store.write(value)
 
     def check(self, pkt, sig_off):
         """OK, or why the command in pkt is refused (UNSIGNED, BAD_TAG, REPLAYED)."""
         if sig_off < 0:
             return UNSIGNED
-        if self.hmac is None:
-            return BAD_TAG  # no key to check it with: nothing is taken
+        if self.hmac is None or self.store.lost:
+            return BAD_TAG  # no key to check it with, or no floor to keep: nothing is taken
         mac = self.hmac.mac
         self.hmac.digest(pkt, sig_off + 7)
         diff = 0

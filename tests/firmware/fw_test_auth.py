@@ -2,12 +2,20 @@
 import os
 from time import ticks_us
 
-from auth import RESERVE, RESERVE_FIRST, Auth
+from auth import RESERVE, RESERVE_FIRST, Auth, Floor
 from board_helpers import poll_all, setup
 from motors import FULL
 
 KEY = bytes(range(32))
 OTHER = bytes(range(1, 33))
+
+
+def _remove(path):
+    for p in (path, path + ".b"):
+        try:
+            os.remove(p)
+        except OSError:
+            pass
 
 
 def floor_file():
@@ -101,8 +109,7 @@ def test_a_reboot_does_not_reopen_the_replay_window():
     link.inbox += b"".join(frames)
     poll_all(board, link, 1000)
     assert names(host.read(link)) == ["ack"] * 5
-    with open(path) as f:
-        assert int(f.read()) >= host.counter  # written ahead, before acting
+    assert Floor(path).read() >= host.counter  # written ahead, before acting
     board2, link2, host2, pwms2 = setup()  # the same board after a reset
     board2.auth = Auth(KEY, path)
     link2.inbox += b"".join(frames)
@@ -115,7 +122,7 @@ def test_a_reboot_does_not_reopen_the_replay_window():
     link2.inbox += host2.frame(0x03, 9, (0,), key=KEY, counter=floor + 1)
     poll_all(board2, link2, 1100)
     assert names(host2.read(link2)) == ["ack"]
-    os.remove(path)
+    _remove(path)
 
 
 def test_the_floor_is_written_a_few_times_a_boot_then_once_per_reserve():
@@ -137,7 +144,7 @@ def test_the_floor_is_written_a_few_times_a_boot_then_once_per_reserve():
         doublings += 1
     assert len(writes) <= doublings + 1 + 2000 * step // RESERVE + 1
     assert writes[-1] - writes[-2] >= RESERVE  # long runs: once per RESERVE
-    os.remove(path)
+    _remove(path)
 
 
 def test_a_thousand_reboots_leave_the_floor_within_the_hosts_reach():
@@ -165,7 +172,7 @@ def test_a_thousand_reboots_leave_the_floor_within_the_hosts_reach():
         assert got[-1][0] == "ack", got
     assert counter - clock < 1 << 32
     assert counter - clock <= 1000 * (RESERVE_FIRST + 1)
-    os.remove(path)
+    _remove(path)
 
 
 def test_the_counter_does_not_wrap():

@@ -178,8 +178,9 @@ def test_a_refused_mpy_flash_leaves_the_board_running_its_firmware(vboard, tmp_p
     assert info["fw_major"] == 0
     assert not (root / "maintenance").exists()
     after = board_files(root)
-    assert {k: v for k, v in after.items() if k != "tensegrity.ctr"} == {
-        k: v for k, v in before.items() if k != "tensegrity.ctr"
+    floor = ("tensegrity.ctr", "tensegrity.ctr.b")  # the board's own writes (SPEC.md 7)
+    assert {k: v for k, v in after.items() if k not in floor} == {
+        k: v for k, v in before.items() if k not in floor
     }
 
 

@@ -115,14 +115,16 @@ def test_a_reboot_reopens_no_replay_window_and_a_lagging_host_catches_up(signed_
         encode("set_speeds", 1, signer=signer, m1=0.1, m2=0.1, m3=0.1, ttl_ms=200),
     ]
     assert [m.name for m in answers(device, recorded) if m.name in ("ack", "nack")] == ["ack"] * 2
-    assert int((root / "tensegrity.ctr").read_text()) >= signer.last  # written before acting
+    # written before acting, in one of its two files (SPEC.md 7: each holds the value twice)
+    floors = [int(p.read_text().split()[0]) for p in root.glob("tensegrity.ctr*")]
+    assert max(floors) >= signer.last
     # the power cut, the floor put ahead of every host's clock (as after many reboots), and
     # the power back (the board must not be running meanwhile: it would write its own floor)
     proc, start = signed_board.power
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     ahead = Signer.clock() + (1 << 30)
-    (root / "tensegrity.ctr").write_text(f"{ahead}\n")
+    (root / "tensegrity.ctr").write_text(f"{ahead}\n{ahead}\n")
     device, _ = start()
     replayed = answers(device, recorded)
     assert [m.raw[2] for m in replayed if m.name == "nack"] == [9, 9]

@@ -232,13 +232,14 @@ def _choose_key(board_id: int, mode: str, log: Callable[[str], None]) -> bytes |
 
 
 def _key_switch(mode: str, secret: bytes | None) -> str:
-    """The switch script's lines for the key: a new key also forgets the old counter floor."""
+    """The switch script's lines for the key: a new key also forgets the old counter floor
+    (both of its files, SPEC.md 7)."""
     if secret is None:
-        return "rm('tensegrity.key')\nrm('tensegrity.ctr')\n"
+        return "rm('tensegrity.key')\nrm('tensegrity.ctr')\nrm('tensegrity.ctr.b')\n"
     return (
         "try:\n old=open('tensegrity.key','rb').read()\nexcept OSError:\n old=None\n"
         "new=open('tensegrity.key.new','rb').read()\n"
-        "if old!=new:\n rm('tensegrity.ctr')\n"
+        "if old!=new:\n rm('tensegrity.ctr')\n rm('tensegrity.ctr.b')\n"
         "rm('tensegrity.key')\nos.rename('tensegrity.key.new','tensegrity.key')\n"
     )
 
