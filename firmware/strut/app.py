@@ -177,8 +177,10 @@ class Board:
             self._send(_NACK, None, reply)
 
     def fault(self, code, detail=0, keep=False):
-        """A fault, to the host that holds the link; one no host hears (nobody holds it), or one
-        the host may miss (keep: a link loss), waits for the next session (SPEC.md 4)."""
+        """A fault, to the host that holds the link. One no host hears (nobody holds it), one
+        while no host has had a command acked for a second (on USB or a radio nobody may be
+        listening: an IMU lost overnight), or one the host may miss (keep: a link loss),
+        waits for the next session too (SPEC.md 4)."""
         at = self.uptime_ms(self.now_ms)
         detail &= 0xFFFF
         held = self.link.held()
@@ -187,7 +189,8 @@ class Board:
             self.vals[1] = at
             self.vals[2] = detail
             self._send(_FAULT)
-        if keep or not held:
+        quiet = self.last_command_ms is None or ticks_diff(self.now_ms, self.last_command_ms) > 1000
+        if keep or quiet or not held:
             self._keep(code, at, detail)
 
     def _keep(self, code, at_ms, detail):

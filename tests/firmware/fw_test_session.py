@@ -195,3 +195,27 @@ def test_a_failing_task_is_reported_restarted_and_the_motors_stopped():
     assert faults and faults[0][2][0] == schema.FAULT_TASK and faults[0][2][2] == 1  # the imu
     assert logs and not board.running()
     assert board.imu.reads >= 2  # restarted
+
+
+def test_a_fault_while_no_host_talks_waits_for_the_next_session():
+    # an IMU lost while no host is connected (USB or radio: nobody may be listening) used to
+    # be told to nobody; the next host's session now gets it after its ack (SPEC.md 4)
+    board, link, host, pwms = setup()
+    board.now_ms = 5000
+    board.imu_failed(OSError(19))
+    host.read(link)
+    link.inbox += host.frame(0x04, 1)
+    board.poll(5010)
+    got = host.read(link)
+    assert [g[0] for g in got[:3]] == ["info", "identity", "ack"], got
+    assert [g[2][0] for g in got[3:] if g[0] == "fault"] == [schema.FAULT_IMU], got
+    # while a host talks, its faults reach it, and no session owes them again
+    link.inbox += host.frame(0x03, 2, (0,))
+    board.poll(5020)
+    host.read(link)
+    board.now_ms = 5030
+    board.imu_failed(OSError(19))
+    assert [g[2][0] for g in host.read(link) if g[0] == "fault"] == [schema.FAULT_IMU]
+    link.inbox += host.frame(0x04, 3)
+    board.poll(5040)
+    assert [g for g in host.read(link) if g[0] == "fault"] == []
