@@ -5,8 +5,8 @@ of the firmware on a virtual board's filesystem.
 
 Each mutant names the kit rule meant to catch it (any rule's FAIL kills it), the file and the
 exact text it changes, and the boards it runs on: "plain" (USB serial, no key), "key" (USB
-serial, signed commands) or "tcp" (TCP, signed). UNOBSERVABLE lists what the kit cannot see
-through the protocol, and why.
+serial, signed commands), "tcp" (TCP, signed) or "tcp-plain" (TCP, no key). UNOBSERVABLE lists
+what the kit cannot see through the protocol, and why.
 """
 
 from __future__ import annotations
@@ -46,8 +46,7 @@ MUTANTS: list[Mutant] = [
         "framing.resync",
         "codec.py",
         "        if n < 0:\n            return self._fail(C_FRAMING)",
-        "        if n < 0:\n            self.discard = True\n"
-        "            return self._fail(C_FRAMING)",
+        "        if n < 0:\n            s.discard = True\n            return self._fail(C_FRAMING)",
     ),
     Mutant(
         "a final 0x01 block refused",
@@ -172,16 +171,16 @@ MUTANTS: list[Mutant] = [
         "a frame of 279 bytes is oversize",
         "framing.longest",
         "codec.py",
-        "                if self.rn + k > _MAX_FRAME - 1:",
-        "                if self.rn + k > _MAX_FRAME - 2:",
+        "                if s.rn + k > _MAX_FRAME - 1:",
+        "                if s.rn + k > _MAX_FRAME - 2:",
         ("key",),
     ),
     Mutant(
         "oversize runs not counted",
         "telemetry.dropped",
         "codec.py",
-        "                    self.counters[C_OVERSIZE] += 1",
-        "                    self.counters[C_OVERSIZE] += 0",
+        "                    s.counters[C_OVERSIZE] += 1",
+        "                    s.counters[C_OVERSIZE] += 0",
     ),
     # SPEC.md 3-4 in the board
     Mutant(
@@ -295,8 +294,8 @@ MUTANTS: list[Mutant] = [
         "the link-loss stop says fault 3",
         "link_loss",
         "app.py",
-        "                self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms)",
-        "                self.fault(schema.FAULT_IMU, self.link_timeout_ms)",
+        "                self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms, keep=True)",
+        "                self.fault(schema.FAULT_IMU, self.link_timeout_ms, keep=True)",
     ),
     Mutant(
         "a new session keeps the gait",
@@ -458,9 +457,240 @@ MUTANTS: list[Mutant] = [
         "a TCP newcomer takes the link",
         "signing.tcp",
         "links.py",
-        "            if self.guarded and self.conn is not None:",
-        "            if False:",
+        "            if self.guarded:\n                if self.cand is not None:",
+        "            if False:\n                if self.cand is not None:",
         ("tcp",),
+    ),
+    # SPEC.md 4 on TCP: each connection its own decoder and numbering; nobody holds a signed
+    # board's link without authenticating; who takes the link, with what
+    Mutant(
+        "one decoder for every connection",
+        "tcp.own_decoder",
+        "app.py",
+        "            codec.use(self.streams[link.src])",
+        "            codec.use(self.streams[0])",
+        ("tcp",),
+    ),
+    Mutant(
+        "a newcomer's decoder not reset when another connects",
+        "tcp.own_decoder",
+        "app.py",
+        "                if opened & (1 << slot):\n                    self.streams[slot].reset()",
+        "                if opened & (1 << slot) and slot == 0:\n"
+        "                    self.streams[slot].reset()",
+        ("tcp",),
+    ),
+    Mutant(
+        "a newcomer's frames take the holder's numbers",
+        "tcp.numbering",
+        "app.py",
+        "            seq = self.seq1\n            self.seq1 = (seq + 1) & 0xFF",
+        "            seq = self.seq\n            self.seq = (seq + 1) & 0xFF",
+        ("tcp",),
+    ),
+    Mutant(
+        "a newcomer's numbering not restarted",
+        "tcp.numbering",
+        "app.py",
+        "            if opened & 2:\n                self.seq1 = 0",
+        "            if opened & 2:\n                pass",
+        ("tcp",),
+    ),
+    Mutant(
+        "a newcomer's info and identity sent to the holder",
+        "tcp.numbering",
+        "app.py",
+        "        self._send(_INFO, self.name, True)",
+        "        self._send(_INFO, self.name)",
+        ("tcp",),
+    ),
+    Mutant(
+        "a newcomer's nack 9 sent to the holder",
+        "tcp.numbering",
+        "auth.py",
+        "        board._answer(False, c.seq, c.msg_id, 9)  # schema.ERR_AUTH",
+        "        board._answer(False, c.seq, c.msg_id, 9, reply=False)",
+        ("tcp",),
+    ),
+    Mutant(
+        "faults sent to whoever spoke last",
+        "tcp.numbering",
+        "app.py",
+        "            self.vals[2] = detail\n            self._send(_FAULT)",
+        "            self.vals[2] = detail\n            self._send(_FAULT, None, True)",
+        ("tcp",),
+    ),
+    Mutant(
+        "the next connection holds a link nobody holds",
+        "tcp.no_holder",
+        "links.py",
+        "            if self.guarded:\n                if self.cand is not None:",
+        "            if self.guarded and self.conn is not None:\n"
+        "                if self.cand is not None:",
+        ("tcp",),
+    ),
+    Mutant(
+        "a refused command from a newcomer takes the link",
+        "signing.tcp",
+        "app.py",
+        "                self.auth.refuse(self, c)  # nack 9, counted, reported; nothing done",
+        "                self.auth.refuse(self, c)\n                self.link.src = 1\n"
+        "                self.link.authenticated()",
+        ("tcp",),
+    ),
+    Mutant(
+        "a reconnecting host keeps the old seq filter",
+        "tcp.takeover",
+        "app.py",
+        "                self.seq1 = 0\n                self.new_session()\n"
+        "                self.filter.last = -1",
+        "                self.seq1 = 0\n                self.new_session()",
+        ("tcp",),
+    ),
+    Mutant(
+        "the old socket not closed on a takeover",
+        "tcp.takeover",
+        "links.py",
+        "        if self.conn is not None:\n            self.conn.close()\n"
+        "        self.conn = self.cand",
+        "        self.conn = self.cand",
+        ("tcp",),
+    ),
+    Mutant(
+        "a takeover opens no session",
+        "tcp.takeover",
+        "app.py",
+        "                self.seq1 = 0\n                self.new_session()",
+        "                self.seq1 = 0",
+        ("tcp",),
+    ),
+    Mutant(
+        "an unsigned new TCP host's seq filter kept",
+        "tcp.new_host",
+        "app.py",
+        "                self.seq = 0\n                self.new_session()\n"
+        "                self.filter.last = -1",
+        "                self.seq = 0\n                self.new_session()",
+        ("tcp-plain",),
+    ),
+    Mutant(
+        "an unsigned new TCP host's numbering continued",
+        "tcp.new_host",
+        "app.py",
+        "                self.seq = 0\n                self.new_session()",
+        "                self.new_session()",
+        ("tcp-plain",),
+    ),
+    Mutant(
+        "an unsigned old TCP host's connection kept",
+        "tcp.new_host",
+        "links.py",
+        "            if self.conn is not None:\n                self.conn.close()\n"
+        "            self.conn = conn",
+        "            self.conn = conn",
+        ("tcp-plain",),
+    ),
+    Mutant(
+        "the board's own seq advancing by 2",
+        "seq.board",
+        "app.py",
+        "            seq = self.seq\n            self.seq = (seq + 1) & 0xFF",
+        "            seq = self.seq\n            self.seq = (seq + 2) & 0xFF",
+    ),
+    Mutant(
+        "telemetry does not take a seq",
+        "seq.board",
+        "app.py",
+        "            seq = self.seq\n            self.seq = (seq + 1) & 0xFF",
+        "            seq = self.seq\n            if msg_id != _TELEMETRY:\n"
+        "                self.seq = (seq + 1) & 0xFF",
+    ),
+    # framing that only a frame with a valid CRC can show
+    Mutant(
+        "a COBS code past the end taken",
+        "framing.cobs",
+        "codec.py",
+        "        if end > n:\n            return -1",
+        "        if end > n:\n            end = n",
+    ),
+    Mutant(
+        "a 600-byte receive buffer",
+        "framing.longest",
+        "codec.py",
+        "_MAX_FRAME = const(280)",
+        "_MAX_FRAME = const(600)",
+        ("plain", "key"),
+    ),
+    # counters: what dropped and watchdog count
+    Mutant(
+        "dropped counts unknown ids",
+        "telemetry.dropped",
+        "app.py",
+        "        v[16] = (c[1] + c[2] + c[3] + c[9]) & 0xFF",
+        "        v[16] = (c[1] + c[2] + c[3] + c[9] + c[7]) & 0xFF",
+    ),
+    Mutant(
+        "dropped counts other wire versions",
+        "telemetry.dropped",
+        "app.py",
+        "        v[16] = (c[1] + c[2] + c[3] + c[9]) & 0xFF",
+        "        v[16] = (c[1] + c[2] + c[3] + c[9] + c[5]) & 0xFF",
+    ),
+    Mutant(
+        "an idle delimiter counted as short",
+        "telemetry.dropped",
+        "codec.py",
+        "                elif s.rn:\n                    if self._frame(s):",
+        "                else:\n                    if not s.rn:\n"
+        "                        s.counters[C_SHORT] += 1\n"
+        "                    elif self._frame(s):",
+    ),
+    Mutant(
+        "link losses not counted in watchdog",
+        "link_loss",
+        "app.py",
+        "                self.link_losses += 1",
+        "                self.link_losses += 0",
+    ),
+    Mutant(
+        "identity tells revision 1",
+        "session.open",
+        "app.py",
+        "        v[0] = schema.PROTOCOL_MINOR",
+        "        v[0] = 1",
+    ),
+    # the reservation after each boot (SPEC.md 7)
+    Mutant(
+        "the reservation never doubles",
+        "reboot.reservation",
+        "auth.py",
+        "            self.step = min(self.step * 2, RESERVE)",
+        "            self.step = min(self.step, RESERVE)",
+        ("key",),
+    ),
+    Mutant(
+        "the reservation's doubling not capped",
+        "reboot.reservation",
+        "auth.py",
+        "            self.step = min(self.step * 2, RESERVE)",
+        "            self.step = self.step * 2",
+        ("key",),
+    ),
+    Mutant(
+        "the reservation starts at 2^27",
+        "reboot.reservation",
+        "auth.py",
+        "        self.step = RESERVE_FIRST  # the next reservation",
+        "        self.step = RESERVE  # the next reservation",
+        ("key",),
+    ),
+    # restarts (SPEC.md 4): what the session after one is told
+    Mutant(
+        "fault 9 after a power-on",
+        "reboot.first_seq",
+        "startup.py",
+        "    if cause == machine.PWRON_RESET:\n        return None\n",
+        "",
     ),
 ]
 
@@ -469,7 +699,10 @@ UNOBSERVABLE = [
     ("battery low: nack 8, fault 4", "the kit cannot lower a board's battery through the link"),
     ("the kick (kick_ms, kick_threshold)", "a kick drives a motor at full speed; the kit never"),
     ("maintenance", "it resets the board into a mode without the protocol"),
-    ("fault 2 and fault 9 (watchdog, unplanned reset)", "the kit cannot hang or crash a firmware"),
+    (
+        "fault 2, and fault 9's cause (watchdog, unplanned reset)",
+        "the kit cannot hang or crash a firmware, nor tell which reset its --reboot makes",
+    ),
     ("IMU errors: nack 7, fault 3", "the kit cannot break a board's IMU through the link"),
     ("calibrate_imu's bias", "what the bias is needs the board at rest on a known bench"),
     ("the telemetry cap on a serial link", "USB and TCP carry any rate; a UART at 9600 baud can"),

@@ -4,7 +4,7 @@ strict virtual board, and against the unmodified firmware on every kind of board
 use. A mutant is killed when any rule fails; the unmodified firmware must pass every rule.
 
     python benchmarks/protocol_mutation.py [--workers 2] [--examples 25] [--only TEXT]
-                                           [--seed N] [--all-rules]
+                                           [--seed N] [--all-rules] [--clean-runs N]
 
 Prints one line per board (killed or survived, by which rule, in how many seconds), the
 mutation score, the slowest board, and what the kit cannot observe. Exit status 1 if a mutant
@@ -38,7 +38,7 @@ def _root(tmp: Path, mode: str, mutant: Mutant | None, key: bytes | None) -> tup
     cfg = board_config("virtual", None)
     cfg["name"] = "virtual"
     port = 0
-    if mode == "tcp":
+    if mode.startswith("tcp"):
         import socket
 
         with socket.socket() as s:
@@ -60,8 +60,15 @@ def _root(tmp: Path, mode: str, mutant: Mutant | None, key: bytes | None) -> tup
     return root, port
 
 
-def run_board(mutant: Mutant | None, mode: str, examples: int, seed, all_rules: bool):
-    """(failed rules, seconds, console tail) of the kit against one board."""
+def applies(mutant: Mutant) -> bool:
+    """Whether the mutant's text is in the firmware exactly once (else it mutates nothing)."""
+    path = Path(__file__).resolve().parent.parent / "firmware" / "strut" / mutant.file
+    return path.read_text().count(mutant.old) == 1
+
+
+def run_board(mutant: Mutant | None, mode: str, examples: int, seed, all_rules: bool, only=None):
+    """(failed rules, seconds, console tail) of the kit against one board (`only`: a rule
+    filter, as conformance.check takes)."""
     from tensegrity.link import keys
     from tensegrity.link.conformance import check
     from tensegrity.vboard import VirtualBoard
@@ -85,7 +92,7 @@ def run_board(mutant: Mutant | None, mode: str, examples: int, seed, all_rules: 
 
             t = time.monotonic()
             failed = []
-            for r in check(url, key, examples, reboot=reboot, seed=seed):
+            for r in check(url, key, examples, reboot=reboot, seed=seed, only=only):
                 if not r.passed:
                     failed.append((r.rule.split(":")[0], r.detail.splitlines()[0][:100]))
                     if mutant is not None and not all_rules:
@@ -115,9 +122,21 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--only", default=None, help="mutants whose name contains this text")
     ap.add_argument("--all-rules", action="store_true", help="every rule, not the first FAIL")
+    ap.add_argument(
+        "--clean-runs",
+        type=int,
+        default=1,
+        help="runs of the unmodified firmware on each kind of board (each must pass every rule)",
+    )
     args = ap.parse_args()
     mutants = [m for m in MUTANTS if args.only is None or args.only in m.name]
-    jobs: list[tuple[Mutant | None, str]] = [(None, mode) for mode in ("plain", "key", "tcp")]
+    stale = [m.name for m in mutants if not applies(m)]
+    if stale:
+        raise SystemExit("the firmware changed under these mutants, edit them: " + "; ".join(stale))
+    modes = ("plain", "key", "tcp", "tcp-plain")
+    jobs: list[tuple[Mutant | None, str]] = [
+        (None, mode) for _ in range(args.clean_runs) for mode in modes
+    ]
     jobs += [(m, mode) for m in mutants for mode in m.modes]
     t0 = time.monotonic()
     with ThreadPoolExecutor(args.workers) as pool:
@@ -152,7 +171,12 @@ def main() -> int:
         f"({100 * len(killed) / max(len(mutants), 1):.0f}%) at --examples {args.examples}"
         + ("" if args.seed is None else f", seed {args.seed}")
     )
-    print(f"unmodified firmware: {'passes every rule' if clean else 'FAILS'} (plain, key, tcp)")
+    runs = "" if args.clean_runs == 1 else f", {args.clean_runs} runs each"
+    clean_n = sum(1 for m, _, failed, _ in results if m is None and not failed)
+    print(
+        f"unmodified firmware: {'passes every rule' if clean else 'FAILS'} "
+        f"({', '.join(modes)}{runs}: {clean_n} of {args.clean_runs * len(modes)} passed)"
+    )
     print(
         f"slowest board: {slowest[3]:.1f} s ({slowest[1]}, "
         f"{'unmodified' if slowest[0] is None else slowest[0].name}); "

@@ -160,10 +160,23 @@ def test_the_signed_tcp_firmware_passes_every_rule_rebooted_through_the_command(
     with _signed_tcp_board(tmp_path) as (url, keyfile, pid):
         p = check(url, "--key", str(keyfile), "--reboot", f"kill -HUP {pid}; sleep 1")
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "NOT RUN" not in p.stdout and "FAIL" not in p.stdout, p.stdout
-    for name in ("signing.tcp", "reboot.floor", "reboot.first_seq", "signing.fault8"):
+    # every rule but the one for a board without a key
+    not_run = [line for line in p.stdout.splitlines() if line.startswith("NOT RUN")]
+    assert [line.split()[2] for line in not_run] == ["tcp.new_host:"], p.stdout
+    assert "FAIL" not in p.stdout, p.stdout
+    for name in (
+        "signing.tcp",
+        "reboot.floor",
+        "reboot.first_seq",
+        "reboot.reservation",
+        "signing.fault8",
+        "tcp.own_decoder",
+        "tcp.numbering",
+        "tcp.no_holder",
+        "tcp.takeover",
+    ):
         assert f"PASS  {name}" in p.stdout, p.stdout
-    assert p.stdout.splitlines()[-1] == "all rules run passed; motors stopped"
+    assert p.stdout.splitlines()[-1] == "all rules run passed, 1 not run; motors stopped"
 
 
 def test_a_reboot_command_that_reboots_nothing_fails_the_rules_that_need_a_reboot(tmp_path):
@@ -181,9 +194,13 @@ def test_a_reboot_command_that_reboots_nothing_fails_the_rules_that_need_a_reboo
             )
         )
     lines = "\n".join(r.line() for r in results)
-    assert [r.rule.split(":")[0] for r in results[1:]] == ["reboot.floor", "reboot.first_seq"]
+    assert [r.rule.split(":")[0] for r in results[1:]] == [
+        "reboot.floor",
+        "reboot.first_seq",
+        "reboot.reservation",
+    ]
     assert not any(r.passed for r in results[1:]), lines
-    assert lines.count("the board did not reboot: its uptime went on") == 2, lines
+    assert lines.count("the board did not reboot: its uptime went on") == 3, lines
 
 
 def test_an_unexpected_error_fails_its_rule_with_the_frames_and_the_next_rule_runs(tmp_path):
@@ -275,6 +292,38 @@ def test_the_kit_fails_a_board_that_never_checks_the_tag_and_one_that_yields_its
     assert "signed with another key got ack" in failed[0][1]
     failed, seconds, _ = run_board(_mutant("a TCP newcomer takes the link"), "tcp", 25, None, False)
     assert failed and failed[0][0] == "signing.tcp", failed
+
+
+def test_every_mutant_changes_the_firmware_it_names():
+    # a mutant whose text the firmware no longer holds mutates nothing, and would survive
+    sys.path.insert(0, "benchmarks")
+    from protocol_mutants import MUTANTS
+    from protocol_mutation import applies
+
+    assert [m.name for m in MUTANTS if not applies(m)] == []
+    assert len({m.name for m in MUTANTS}) == len(MUTANTS)
+
+
+def test_the_tcp_rules_pass_the_firmware_and_fail_a_shared_decoder_and_an_unheld_link():
+    # SPEC.md 4 on TCP (revision 1.4): the unmodified firmware passes the tcp.* rules, with
+    # and without a key; a board with one decoder for every connection, and one that lets the
+    # next connection hold a link nobody holds, fail the rule aimed at them
+    sys.path.insert(0, "benchmarks")
+    from protocol_mutation import run_board
+
+    def tcp_rules(r):
+        return r.key.startswith("tcp.")
+
+    for mode in ("tcp", "tcp-plain"):
+        failed, _, console = run_board(None, mode, 25, None, True, tcp_rules)
+        assert failed == [], (mode, failed, console)
+    for name, rule_key in (
+        ("one decoder for every connection", "tcp.own_decoder"),
+        ("the next connection holds a link nobody holds", "tcp.no_holder"),
+        ("a newcomer's frames take the holder's numbers", "tcp.numbering"),
+    ):
+        failed, _, _ = run_board(_mutant(name), "tcp", 25, None, False, tcp_rules)
+        assert failed and failed[0][0] == rule_key, (name, failed)
 
 
 def _wait_signing(port: int) -> None:

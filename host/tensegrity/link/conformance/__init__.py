@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from tensegrity_protocol import schema
 
 from ..codec import SCHEMA_HASH, Signer, encode
-from . import framing, sessions, signing  # noqa: F401 - they register their rules, in order
+from . import framing, sessions, signing, tcp  # noqa: F401 - they register their rules, in order
 from .board import GENTLE, Board, Late, Violation, answer, show
 from .registry import RULES, Rule, Settings, rule
 
@@ -99,6 +99,12 @@ def _session(board: Board, s: Settings) -> int:
             "info"
         ):
             raise Violation(f"get_info was answered {names}, not info, identity, ack", frame)
+        minor = board.identity["protocol_minor"]
+        if minor != schema.PROTOCOL_MINOR:
+            raise Violation(
+                f"identity says revision {schema.VERSION}.{minor}; this kit checks "
+                f"{schema.VERSION}.{schema.PROTOCOL_MINOR}, the revision of its SPEC.md"
+            )
         if board.signer is None and board.identity["signing"] != 0:
             raise Violation("the board took an unsigned get_info but says signing 1 in identity")
         if board.identity["schema_hash"] != SCHEMA_HASH:
@@ -152,6 +158,8 @@ def _missing(r: Rule, board: Board, s: Settings) -> str | None:
             return "needs the board's key (a board that signs)"
         if need == "reboot" and s.reboot is None:
             return "needs a way to reboot the board (--reboot COMMAND)"
+        if need == "no key" and board.signer is not None:
+            return "needs a board without a key"
         if need == "tcp" and not board.tcp:
             return "needs a TCP link (socket://HOST:PORT)"
     return None

@@ -5,6 +5,7 @@ of what each rule sent and got, shown when a rule meets something it did not exp
 from __future__ import annotations
 
 import binascii
+import socket
 import struct
 import time
 from collections.abc import Callable
@@ -56,6 +57,8 @@ class Board:
     key_source: str | None = None
     #: what this rule sent and got: ("sent", frame bytes) or ("got", message)
     exchange_log: list[tuple[str, object]] = field(default_factory=list)
+    #: the seq of every frame the board sent this connection, in order (the latest 2000)
+    seq_log: list[int] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.open()
@@ -138,6 +141,9 @@ class Board:
         data = self.port.read(4096)
         msgs = self.decoder.feed(data) if data else []
         out = []
+        self.seq_log += [m.seq for m in msgs]
+        if len(self.seq_log) > 2000:
+            del self.seq_log[:1000]
         for m in msgs:
             if m.name == "telemetry":
                 self.telemetry = m
@@ -212,6 +218,20 @@ class Board:
                 return None
         f = self.telemetry.fields()
         return (f["m1"], f["m2"], f["m3"])
+
+    def telemetry_after(self, m: Message, seconds: float = 0.5) -> Message | None:
+        """The first telemetry frame the board sent after `m`, by its seq (SPEC.md 4: the
+        frames to one connection are numbered in order), within `seconds`: what the board said
+        right after it, whatever this host's scheduling did meanwhile. Clear telemetry_log
+        before sending what `m` answers: it is searched whole."""
+        end = time.monotonic() + seconds
+        while True:
+            for t in self.telemetry_log:
+                if 1 <= (t.seq - m.seq) & 0xFF <= 127:
+                    return t
+            if time.monotonic() > end:
+                return None
+            self.read()
 
     def motors_raw(self, seconds: float = 0.15) -> tuple[int, int, int] | None:
         if self.motors(seconds) is None:
@@ -293,6 +313,54 @@ class Board:
             else:
                 lines.append(f"      got  {describe(what)}")
         return "\n".join(lines)
+
+
+class Peer:
+    """A second TCP connection to the board under test, beside the kit's own: a newcomer."""
+
+    def __init__(self, url: str) -> None:
+        host, port = url[len("socket://") :].rsplit(":", 1)
+        self.sock = socket.create_connection((host, int(port)), timeout=2)
+        self.sock.settimeout(0.02)
+        self.decoder = StreamDecoder()
+        self.msgs: list[Message] = []
+        self.closed = False  # the board closed this connection
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def pump(self, seconds: float) -> list[Message]:
+        """What the board sends this connection in `seconds` (less, if it closes it)."""
+        got: list[Message] = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and not self.closed:
+            try:
+                data = self.sock.recv(4096)
+            except TimeoutError:
+                continue
+            except OSError:
+                data = b""
+            if not data:
+                self.closed = True
+                break
+            got += self.decoder.feed(data)
+        self.msgs += got
+        return got
+
+    def ask(self, frame: bytes, seq: int, msg_id: int, seconds: float = ANSWER_S):
+        """Send a frame: its answer (ack or nack), or None."""
+        self.send(frame)
+        end = time.monotonic() + seconds
+        start = len(self.msgs)
+        while time.monotonic() < end and not self.closed:
+            self.pump(0.02)
+            a = answer(self.msgs[start:], seq, msg_id)
+            if a is not None:
+                return a
+        return None
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 def answer(msgs: list[Message], seq: int, msg_id: int) -> Message | None:

@@ -62,7 +62,23 @@ def longest(board: Board, s: Settings) -> int:
         n += 1
     # one byte past what a receiver keeps, then the next frame must still be heard
     board.heartbeat_after(b"\x01" * (schema.MAX_PACKET + 3) + b"\x00")
-    return n + 1
+    # and one past with a valid CRC: a receiver that keeps more would decode it, and answer
+    frame, seq = _one_past(board)
+    _unanswered(board, frame, f"a frame of {len(frame) - 1} bytes with a valid CRC")
+    return n + 2
+
+
+def _one_past(board: Board) -> tuple[bytes, int]:
+    """A frame one byte longer than a receiver keeps (SPEC.md 2: 279 bytes, the longest signed
+    frame), whose packet has a valid CRC: an id and length a board would nack if it took it."""
+    for _ in range(256):
+        seq = board.next_seq() or board.next_seq()
+        body = struct.pack("<BBBBB", 1, 1, seq, 0x7F, 255) + bytes(range(1, 256)) + b"\x5a" * 14
+        packet = body + struct.pack("<I", binascii.crc32(body))
+        frame = cobs.encode(packet) + b"\x00"
+        if len(frame) - 1 == schema.MAX_PACKET + 3:  # 280: no zero split its full block
+            return frame, seq
+    raise AssertionError("no seq gives the kit a frame of 280 bytes")
 
 
 @rule("framing.cobs", "1", "a final full block in either form, and a final 0x01 block, decode")
@@ -96,7 +112,25 @@ def cobs_forms(board: Board, s: Settings) -> int:
     a = board.ask(frame, seq, _HB)
     if a is None or a.name != "ack":
         raise Violation(f"a heartbeat whose CRC ends in 0x00 got {show(a)}, not ack", frame)
-    return 3
+    # a last code byte one past the end: the bytes there would decode to a valid heartbeat,
+    # CRC and all, if a decoder copied what is there; it must refuse it (framing)
+    frame, seq = _past_the_end(board)
+    _unanswered(board, frame, "a heartbeat whose last COBS code points one past the end")
+    return 4
+
+
+def _past_the_end(board: Board) -> tuple[bytes, int]:
+    while True:
+        frame, seq = board.packet(_HB, struct.pack("<I", 9))
+        codes, at = [], 0
+        while at < len(frame) - 1:
+            codes.append(at)
+            at += frame[at]
+        last = codes[-1]
+        if frame[last] < 0xFF:
+            bad = bytearray(frame)
+            bad[last] += 1
+            return bytes(bad), seq
 
 
 @rule("crc", "2, 3.3", "a frame whose CRC does not match is dropped unanswered")

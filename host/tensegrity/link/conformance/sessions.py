@@ -113,6 +113,24 @@ def nack_retry(board: Board, s: Settings) -> int:
     return 2
 
 
+@rule("seq.board", "4", "the board numbers the frames it sends one apart, answers and telemetry")
+def board_numbering(board: Board, s: Settings) -> int:
+    _needs_telemetry(board)
+    board.seq_log.clear()
+    for _ in range(10):
+        board.must_ack("heartbeat", host_ms=0)
+        board.drain(0.03)
+    steps = [(b - a) & 0xFF for a, b in zip(board.seq_log, board.seq_log[1:], strict=False)]
+    # a link may lose a frame now and then (a gap); a board that numbers them otherwise
+    # shows it in every step
+    if len(steps) < 10 or sum(d == 1 for d in steps) < 0.8 * len(steps):
+        raise Violation(
+            f"the board's frames came numbered {steps[:12]} apart: each frame it sends takes "
+            "the next seq (SPEC.md 4)"
+        )
+    return len(steps)
+
+
 @rule("busy", "4", "set_speeds during a calibration is nack 6 and moves nothing")
 def busy(board: Board, s: Settings) -> int:
     seq = board.next_seq()
@@ -220,12 +238,17 @@ def _deadline(board: Board, took: float | None, timeout_ms: int) -> None:
 
 @rule("link_loss", "4", "silence for link_timeout_ms while a motor runs: motors off, fault 1")
 def link_loss(board: Board, s: Settings) -> int:
+    _needs_telemetry(board)
+    before = board.telemetry.fields()["watchdog"]
     took = _silence_stop(board, 0.8)
     _deadline(board, took, 250)
     # stopped until a new set_speeds: heartbeats (acked) do not start them again
     fault_ms = next(f.raw[1] for f in board.faults if f.raw[0] == schema.FAULT_LINK_LOST)
     _running_span(board, 0.25)
     board.stop()
+    grew = (board.telemetry_log[-1].fields()["watchdog"] - before) & 0xFF
+    if grew != 1:
+        raise Violation(f"one link-loss stop: telemetry's watchdog grew by {grew}, not 1")
     later = [t for t in board.telemetry_log if 0 < (t.raw[0] - fault_ms) & 0x3FFFFFFF < 1 << 29]
     if any(any(t.raw[12:15]) for t in later):
         raise Violation("the motors ran again after the link-loss stop, on heartbeats alone")
@@ -350,10 +373,14 @@ def motors_rounding(board: Board, s: Settings) -> int:
         for sign in (1, -1):
             raw = {"m1": sign * r, "m2": 0, "m3": -sign * r, "ttl_ms": 500}
             seq = board.next_seq()
+            board.telemetry_log.clear()
             a = board.ask(board.raw_command("set_speeds", raw, seq), seq, 0x01)
             if a is None or a.name != "ack":
                 raise Violation(f"set_speeds raw {sign * r} got {show(a)}")
-            got = board.motors_raw(0.06)
+            # the telemetry right after the ack: a later one may follow a link-loss stop, if
+            # this host was slow to send the next command
+            t = board.telemetry_after(a)
+            got = None if t is None else (t.raw[12], t.raw[13], t.raw[14])
             want = (_to_127(sign * r), 0, _to_127(-sign * r))
             if got is not None and got != want:
                 board.stop()
@@ -397,4 +424,23 @@ def dropped(board: Board, s: Settings) -> int:
             f"{grew}, not 8",
             damaged,
         )
-    return 9
+    # what is not dropped unanswered is not counted: nacked frames, idle delimiters, a stale
+    # seq (dropped by the seq rules, not the decoder)
+    before = now
+    unknown, seq = board.packet(0x7F, b"")
+    if show(board.ask(unknown, seq, 0x7F)) != "nack 1":
+        raise Violation("an unknown message id was not answered nack 1", unknown)
+    other, seq = board.packet(_HB, struct.pack("<I", 4), version=2)
+    if show(board.ask(other, seq, _HB)) != "nack 4":
+        raise Violation("wire version 2 was not answered nack 4", other)
+    stale = encode("heartbeat", (board.seq - 20) & 0xFF, signer=board.signer, host_ms=0)
+    board.heartbeat_after(b"\x00" * 20 + stale + b"\x00" * 5)
+    board.drain(0.1)
+    board.motors(0.05)
+    grew = (board.telemetry.fields()["dropped"] - before) & 0xFF
+    if grew:
+        raise Violation(
+            f"a nack 1, a nack 4, 25 idle delimiters and a stale seq: dropped grew by {grew}, "
+            "not 0 (it counts frames dropped unanswered by the decoder)"
+        )
+    return 13

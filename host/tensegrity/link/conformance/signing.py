@@ -3,19 +3,19 @@ that need a reboot (the counter floor kept across resets, the first command afte
 
 from __future__ import annotations
 
-import socket
 import struct
 import time
 
 from cobs import cobs
 from tensegrity_protocol import schema
 
-from ..codec import Signer, StreamDecoder, encode, encode_raw
-from .board import GENTLE, Board, Violation, answer, show, wire, with_crc
+from ..codec import Signer, encode, encode_raw
+from .board import GENTLE, Board, Peer, Violation, answer, show, wire, with_crc
 from .registry import Settings, given_frames, rule
 
 _HB = 0x03
 _AUTH = schema.ERR_AUTH
+_TELLING_MS = 1500  # the least uptime before a reboot that tells a restart from none
 
 
 def _refused(board: Board, frame: bytes, seq: int, msg_id: int, what: str) -> None:
@@ -191,38 +191,15 @@ def fault8(board: Board, s: Settings) -> int:
     return 1
 
 
-class _Peer:
-    def __init__(self, host: str, port: int) -> None:
-        self.sock = socket.create_connection((host, port), timeout=2)
-        self.sock.settimeout(0.02)
-        self.decoder = StreamDecoder()
-
-    def ask(self, frame: bytes, seq: int, msg_id: int, seconds: float = 0.6):
-        self.sock.sendall(frame)
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            try:
-                data = self.sock.recv(4096)
-            except TimeoutError:
-                continue
-            if not data:
-                return None
-            a = answer(self.decoder.feed(data), seq, msg_id)
-            if a is not None:
-                return a
-        return None
-
-
 @rule(
     "signing.tcp", "4, 7", "a TCP newcomer that cannot sign neither stops nor takes over", "key+tcp"
 )
 def tcp_newcomer(board: Board, s: Settings) -> int:
-    host, port = board.url[len("socket://") :].rsplit(":", 1)
     board.gentle(ttl_ms=4000)
     peers = []
     try:
         for what, signer in (("unsigned", None), ("wrongly signed", Signer(bytes(32), 1))):
-            peer = _Peer(host, int(port))
+            peer = Peer(board.url)
             peers.append(peer)
             for name in ("get_info", "stop"):
                 seq = 7
@@ -243,8 +220,15 @@ def tcp_newcomer(board: Board, s: Settings) -> int:
 def _reboot(board: Board, s: Settings) -> None:
     """Reboot the board and wait until it answers again, acting on nothing meanwhile (the
     probe is an unknown message id: nack 1, which no seq rule sees). The board's uptime
-    before it is kept: the rule's next session checks that the board did restart."""
-    board.before_reboot = (board.uptime(), time.monotonic())
+    before it is kept: the rule's next session checks that the board did restart. A board
+    that restarted a moment ago is given 1.5 s first: an uptime that small cannot tell a
+    restart from none within the check's leeway."""
+    up = board.uptime()
+    if up is not None and up[0] < _TELLING_MS:
+        board.pump_until(lambda: False, (_TELLING_MS - up[0]) / 1000.0)
+        up = board.uptime()
+    board.before_reboot = (up, time.monotonic())
+    board.faults.clear()  # what the session after it is told: see _check_rebooted
     board.close()
     s.reboot()
     end = time.monotonic() + 15.0
@@ -266,10 +250,35 @@ def _reboot(board: Board, s: Settings) -> None:
     raise Violation("the board did not answer within 15 s of the reboot")
 
 
+_CAUSES = (2, 3, 4, 5)  # machine.reset_cause() of a restart that is not a power-on
+
+
+def _restart_faults(board: Board) -> None:
+    """What the session after --reboot was told of the restart (SPEC.md 4): nothing after a
+    power-on; fault 2 after a watchdog reset; fault 9 after another reset, its low byte the
+    cause (never 1, power-on) and its high byte 0 (no task failed: the kit rebooted it). The
+    kit cannot tell which kind of reboot its command makes, so it checks only what none may
+    say."""
+    told = [f for f in board.faults if f.raw[0] in (schema.FAULT_WATCHDOG_RESET, 9)]
+    if len(told) > 1:
+        raise Violation(f"one reboot was told {len(told)} times: {[f.raw[0] for f in told]}")
+    for f in told:
+        if f.raw[0] != 9:
+            continue
+        cause, task = f.raw[2] & 0xFF, f.raw[2] >> 8
+        if cause == 1:
+            raise Violation("the session after a power-on got fault 9: a power-on is no fault")
+        if cause not in _CAUSES:
+            raise Violation(f"fault 9's detail {f.raw[2]:#06x}: its low byte is no reset cause")
+        if task:
+            raise Violation(f"fault 9 says task {task - 1} gave up, but the kit rebooted it")
+
+
 def _check_rebooted(board: Board) -> None:
     """The board's uptime (telemetry's board_ms, in the session just opened) started again
     at the reboot: a --reboot command that reboots nothing fails its rules, never passes them."""
     assert board.before_reboot is not None, "_check_rebooted without _reboot"
+    _restart_faults(board)
     before, asked_at = board.before_reboot
     now = board.uptime()
     if now is None:
@@ -280,7 +289,8 @@ def _check_rebooted(board: Board) -> None:
         went_on = before[0] + (at - before[1]) * 1000.0
         # a board that restarted has counted at most the time since the command; one that
         # did not, all of it since the uptime read before it (one second's leeway each way)
-        if board_ms > went_on - 1000.0 or board_ms > since_ms + 1000.0:
+        backwards = board_ms < before[0]  # the uptime started again
+        if not backwards and (board_ms > went_on - 1000.0 or board_ms > since_ms + 1000.0):
             raise Violation(
                 f"the board did not reboot: its uptime went on from {before[0]} ms to "
                 f"{board_ms} ms across the --reboot command ({since_ms / 1000:.1f} s); check "
@@ -358,3 +368,49 @@ def reboot_first_seq(board: Board, s: Settings) -> int:
         _check_rebooted(board)
         n += 1
     return n
+
+
+_FIRST_R = 1 << 16  # SPEC.md 7: the first reservation after each boot
+_LAST_R = 1 << 27  # and the largest
+_FAR_AHEAD = 4 * 3600 * 100_000  # 4 hours of a host's 10-us clock
+
+
+@rule(
+    "reboot.reservation",
+    "7",
+    "each boot reserves 2^16 first, then twice the last, up to 2^27",
+    "key+reboot",
+)
+def reservation(board: Board, s: Settings) -> int:
+    # after a boot, commands whose counters each just pass the last reservation make the board
+    # write a new one each: 2^16, 2^17, ..., 2^27, 2^27 (13 writes); after the next reboot the
+    # floor is the last counter plus the last reservation. The 13 writes move the board's floor
+    # about an hour ahead of this host's clock, which a host makes up from identity (SPEC.md 7,
+    # up to 12 hours): where the floor is already 4 hours ahead (the kit run often), only the
+    # first 4 are made (seconds ahead), which shows the doubling but not its cap
+    _reboot(board, s)
+    counter = max(_peek_floor(board), board.signer.last) + 1
+    writes = 13 if counter < board.signer.clock() + _FAR_AHEAD else 4
+    step = _FIRST_R
+    for k in range(writes):
+        frame, seq = board.packet(_HB, struct.pack("<I", k), counter=counter)
+        a = board.ask(frame, seq, _HB)
+        if a is None or a.name != "ack":
+            raise Violation(f"a signed heartbeat (counter {counter}) got {show(a)}", frame)
+        if not board.signer.raise_to(counter):
+            raise AssertionError("the kit's counters ran past what a host may jump to")
+        if k < writes - 1:
+            counter += step + 1  # past the reservation this one made
+            step = min(step * 2, _LAST_R)
+    _reboot(board, s)
+    floor = _peek_floor(board)
+    board.session()
+    _check_rebooted(board)
+    if floor != counter + step:
+        ahead = floor - counter
+        raise Violation(
+            f"after {writes} reservations and a reboot the floor is the last counter + {ahead}, "
+            f"not + 2^{step.bit_length() - 1}: each reservation after a boot is twice the "
+            "last, from 2^16, up to 2^27"
+        )
+    return writes
