@@ -131,6 +131,7 @@ class Board:
         self._imu_down = False
         self.gave_up = None  # the task run() gave up on, if it did
         self.auth = auth  # auth.Auth with the board's key, or None: unsigned commands (1.0)
+        self.broken = None  # why the firmware could not start (startup.cannot_start), or None
         # on a board with a key, a link's new connection takes no session until a command
         # from it is authenticated (link.authenticated(): TCP; the other links have one host)
         if auth is not None:
@@ -228,6 +229,12 @@ class Board:
         msg_id = c.msg_id
         if msg_id >= 0x80:  # board-to-host messages are not commands
             self._answer(False, c.seq, msg_id, schema.ERR_UNKNOWN_MSG)
+            return
+        if self.broken is not None:  # it cannot start: nothing is acted on, and it says why
+            if msg_id == _GET_INFO:
+                self._send_info()
+                self.log(4, self.broken, reply=True)
+            self._answer(False, c.seq, msg_id, schema.ERR_FAULTED)
             return
         if self.auth is not None:
             if self.auth.check(c.pkt, c.sig_off):

@@ -9,6 +9,8 @@ from boards import BOARDS, check_config
 # why the board restarts, for the next host (SPEC.md 4): the cause machine.reset_cause() gives,
 # and what the firmware wrote in RESET_NOTE before a reset it made itself
 RESET_NOTE = "reset.why"
+# why the firmware could not start, for a host or tensegrity flash to read (cannot_start)
+START_ERROR = "strut.err"
 _FAULT_WATCHDOG_RESET = 2
 _FAULT_RESET = 9
 
@@ -196,14 +198,58 @@ def _release(cfg):
     gc.collect()
 
 
+class _Off:
+    """A motor output that is never driven: the board that cannot start has none it trusts."""
+
+    def set(self, speed):
+        pass
+
+
+def cannot_start(error):
+    """The firmware's setup failed (a config cut short, a TCP port taken, a pin the board does
+    not have): motors off (boot.py drove their pins low; nothing drives them now), the reason
+    in START_ERROR, on the console, and on the USB link to every host that talks the protocol:
+    each command is refused (nack 8) and each get_info is answered info, identity and a log
+    frame that says why (SPEC.md 4). The watchdog runs as ever: a hang still resets."""
+    from app import Board
+    from links import StdioLink
+    from motors import Motors
+
+    why = "the firmware cannot start: %s: %s" % (type(error).__name__, error)
+    print("strut:", why)
+    try:
+        with open(START_ERROR, "w") as f:
+            f.write(why + "\n")
+    except OSError:
+        pass
+    uid = int.from_bytes(machine.unique_id(), "little") & 0xFFFFFFFFFFFFFFFF
+    board = Board(StdioLink(), Motors([_Off(), _Off(), _Off()]), board_id=uid, telemetry_hz=0)
+    board.broken = why
+    return board
+
+
+def _started():
+    import os
+
+    try:
+        os.remove(START_ERROR)  # the firmware did start: what stopped it last time is past
+    except OSError:
+        pass
+
+
 def main():
     import asyncio
 
     import watchdog
     from tasks import run
 
-    cfg = load_config()
-    board = build(cfg, enter_maintenance)
+    try:
+        cfg = load_config()
+        board = build(cfg, enter_maintenance)
+        _started()
+    except Exception as e:  # noqa: BLE001 - whatever it was, the board says so and stays safe
+        cfg = {"imu_rate_hz": 200}
+        board = cannot_start(e)
     # the firmware feeds the watchdog from its task: a firmware that hangs is reset in 2 s
     watchdog.stop_feeding()
     wdt = machine.WDT(timeout=2000)

@@ -314,3 +314,49 @@ def test_a_new_tcp_host_is_answered_before_its_get_info(tmp_path):
                 pass
         s.close()
         assert [(m.name, m.fields()["acked_seq"]) for m in got] == [("ack", 0)]
+
+
+@pytest.mark.parametrize("broken", ["config cut short", "tcp port taken"])
+def test_a_firmware_that_cannot_start_says_why_and_stays_safe(tmp_path, broken):
+    # a config.json whose write was cut, or a TCP port another program holds: the firmware's
+    # setup raised before it took the watchdog over, and the board sat at the REPL, silent on
+    # its link, the watchdog fed for ever. Now it says why on USB, refuses every command and
+    # leaves the reason in strut.err, its watchdog running
+    from tensegrity.link.session import CommandRefused
+
+    held = None
+    if broken == "tcp port taken":
+        held = socket.socket()
+        held.bind(("127.0.0.1", 0))
+        held.listen(1)
+        port = held.getsockname()[1]
+        root = make_root(
+            tmp_path / "board", link="tcp", tcp_port=port, tcp_host="127.0.0.1", wifi_ssid="lab"
+        )
+    else:
+        root = make_root(tmp_path / "board")
+        cfg = (root / "strut" / "config.json").read_text()
+        (root / "strut" / "config.json").write_text(cfg[: len(cfg) // 2])
+    try:
+        with VirtualBoard(root) as board:
+            wait(lambda: b"cannot start" in board.console, what="the reason on the console")
+            with pytest.raises(CommandRefused) as e:
+                StrutRobot(board.device)
+            assert "the board says: the firmware cannot start" in str(e.value), e.value
+            why = (root / "strut.err").read_text()
+            assert why.startswith("the firmware cannot start: "), why
+            kind = "OSError" if held is not None else "ValueError"
+            assert kind in why and kind in str(e.value), why
+            import serial
+
+            dec = StreamDecoder()
+            with serial.serial_for_url(board.device, timeout=scaled(0.5)) as port:
+                port.write(encode("set_speeds", 5, m1=1.0, m2=1.0, m3=1.0, ttl_ms=0))
+                got = dec.feed(port.read(4096))
+            assert [(m.name, m.raw[2]) for m in got if m.name == "nack"] == [("nack", 8)], got
+            assert not any(board.energised()) and not board.energised_events()
+            time.sleep(scaled(2.5))  # longer than the watchdog's 2 s: fed, so no reset
+            assert len(board.resets) == 1, board.resets
+    finally:
+        if held is not None:
+            held.close()

@@ -27,6 +27,14 @@ from . import check_speeds
 HEARTBEAT_S = 0.1
 
 
+def _with_the_boards_word(e: CommandRefused) -> None:
+    """Add to a refused get_info what the board said with it (a log frame at error level or
+    above: a key file cut short, a firmware that cannot start), so that the user reads why."""
+    said = [m.tail for m in e.seen if m.name == "log" and m.raw[0] >= 3]
+    if said:
+        e.args = (f"{e.args[0]}; the board says: {said[-1]}",)
+
+
 class ProtocolMismatch(LinkError):
     """The board speaks another protocol version, or its message table differs."""
 
@@ -173,8 +181,12 @@ class StrutRobot:
                 auth_tries += 1
                 self._check_identity(e.seen)
                 if auth_tries > 2 or not self._learn_signer(e.seen):
+                    _with_the_boards_word(e)
                     raise
                 continue
+            except CommandRefused as e:  # a board that cannot start: nack 8, and why
+                _with_the_boards_word(e)
+                raise
             infos = [m for m in seen if m.name == "info"]
             if infos:
                 self._check_identity(seen)
