@@ -16,8 +16,10 @@ MODULES = sorted(p.stem for p in HERE.glob("fw_test_*.py"))
 #: 104k until the allocation-free HMAC (hmac256.py: viper code to compile) took 2 KB more;
 #: 106k until the TCP link kept a newcomer apart from the host that holds the link and answers
 #: went back where their command came from (SPEC.md 4: 0.8 KB more of links.py, more of app.py,
-#: and their compile's peak: fw_test_alloc, the most fragmented, passes from 112k)
-SMALL_HEAP = "114k"
+#: and their compile's peak: fw_test_alloc, the most fragmented, passes from 112k); 116k since
+#: protocol 1.4 gave each TCP connection its own decoder state and numbering, kept the floor
+#: in two files and taught the board to say why it cannot start (fw_test_auth passes from 115k)
+SMALL_HEAP = "116k"
 
 
 def run(module: str, heap: str | None = None) -> subprocess.CompletedProcess:
