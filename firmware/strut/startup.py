@@ -160,9 +160,13 @@ def reset_fault(cause, note):
 
 
 def _auth():
-    """With tensegrity.key (written by tensegrity flash): signed commands only (SPEC.md 7)."""
+    """With tensegrity.key (written by tensegrity flash): signed commands only (SPEC.md 7). A
+    change of key that flash committed is carried out first (keyswitch.py)."""
     import os
 
+    import keyswitch
+
+    keyswitch.finish()
     try:
         os.stat("tensegrity.key")
     except OSError:

@@ -232,16 +232,13 @@ def _choose_key(board_id: int, mode: str, log: Callable[[str], None]) -> bytes |
 
 
 def _key_switch(mode: str, secret: bytes | None) -> str:
-    """The switch script's lines for the key: a new key also forgets the old counter floor
-    (both of its files, SPEC.md 7)."""
+    """The switch script's lines for the key: they only commit the change (the new key, its
+    sha256 checked, renamed to tensegrity.key.next; an empty one for no key), which the
+    firmware carries out at its next start, before it reads the key, in steps a power cut
+    cannot split (firmware/strut/keyswitch.py, SPEC.md 7)."""
     if secret is None:
-        return "rm('tensegrity.key')\nrm('tensegrity.ctr')\nrm('tensegrity.ctr.b')\n"
-    return (
-        "try:\n old=open('tensegrity.key','rb').read()\nexcept OSError:\n old=None\n"
-        "new=open('tensegrity.key.new','rb').read()\n"
-        "if old!=new:\n rm('tensegrity.ctr')\n rm('tensegrity.ctr.b')\n"
-        "rm('tensegrity.key')\nos.rename('tensegrity.key.new','tensegrity.key')\n"
-    )
+        return "rm('tensegrity.key.next')\nopen('tensegrity.key.next','wb').close()\n"
+    return "rm('tensegrity.key.next')\nos.rename('tensegrity.key.new','tensegrity.key.next')\n"
 
 
 def _staged_name(remote: str) -> str:
