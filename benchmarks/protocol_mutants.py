@@ -686,11 +686,33 @@ MUTANTS: list[Mutant] = [
     ),
     # restarts (SPEC.md 4): what the session after one is told
     Mutant(
-        "fault 9 after a power-on",
+        "fault 9 missing after a reset",
         "reboot.first_seq",
+        "startup.py",
+        "    return (_FAULT_RESET, cause & 0xFF)",
+        "    return None",
+    ),
+    Mutant(
+        "fault 9 without its cause",
+        "reboot.first_seq",
+        "startup.py",
+        "    return (_FAULT_RESET, cause & 0xFF)",
+        "    return (_FAULT_RESET, 0)",
+    ),
+    Mutant(
+        "fault 9's cause in the task's byte",
+        "reboot.first_seq",
+        "startup.py",
+        "    return (_FAULT_RESET, cause & 0xFF)",
+        "    return (_FAULT_RESET, (cause & 0xFF) << 8)",
+    ),
+    Mutant(
+        "fault 9 after a power-on",
+        "reboot.floor",
         "startup.py",
         "    if cause == machine.PWRON_RESET:\n        return None\n",
         "",
+        ("key",),
     ),
 ]
 
@@ -700,8 +722,8 @@ UNOBSERVABLE = [
     ("the kick (kick_ms, kick_threshold)", "a kick drives a motor at full speed; the kit never"),
     ("maintenance", "it resets the board into a mode without the protocol"),
     (
-        "fault 2, and fault 9's cause (watchdog, unplanned reset)",
-        "the kit cannot hang or crash a firmware, nor tell which reset its --reboot makes",
+        "fault 2 (a watchdog reset), and a reset told as one",
+        "the kit cannot hang a firmware, and an RP2040 tells every reset it did not plan so",
     ),
     ("IMU errors: nack 7, fault 3", "the kit cannot break a board's IMU through the link"),
     ("calibrate_imu's bias", "what the bias is needs the board at rest on a known bench"),

@@ -83,16 +83,24 @@ def run_board(mutant: Mutant | None, mode: str, examples: int, seed, all_rules: 
                 _wait_tcp(port)
             url = f"socket://127.0.0.1:{port}" if port else vb.device
 
+            # the USB board without a key is reset as mpremote reset does; the others are
+            # power-cycled: the kit knows which, and checks what each session is told
+            kind = "reset" if mode == "plain" else "power"
+
             def reboot() -> None:
                 n = len(vb.resets)
-                vb.power_cycle()
+                if kind == "reset":
+                    vb.machine_reset()
+                else:
+                    vb.power_cycle()
                 end = time.monotonic() + 10
                 while len(vb.resets) == n and time.monotonic() < end:
                     time.sleep(0.01)
 
             t = time.monotonic()
             failed = []
-            for r in check(url, key, examples, reboot=reboot, seed=seed, only=only):
+            rules = check(url, key, examples, reboot=reboot, seed=seed, only=only, reboot_kind=kind)
+            for r in rules:
                 if not r.passed:
                     failed.append((r.rule.split(":")[0], r.detail.splitlines()[0][:100]))
                     if mutant is not None and not all_rules:

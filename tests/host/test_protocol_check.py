@@ -326,6 +326,25 @@ def test_the_tcp_rules_pass_the_firmware_and_fail_a_shared_decoder_and_an_unheld
         assert failed and failed[0][0] == rule_key, (name, failed)
 
 
+def test_the_restart_a_reboot_is_told_is_checked_for_the_kind_of_reboot():
+    # SPEC.md 4: after a reset nobody asked for through the protocol (mpremote reset), the
+    # session gets fault 9 with the cause; after a power cycle, nothing
+    sys.path.insert(0, "benchmarks")
+    from protocol_mutation import run_board
+
+    def first_seq(r):
+        return r.key == "reboot.first_seq"
+
+    failed, _, console = run_board(None, "plain", 25, None, True, first_seq)  # reset
+    assert failed == [], (failed, console)
+    failed, _, _ = run_board(
+        _mutant("fault 9 missing after a reset"), "plain", 25, None, False, first_seq
+    )
+    assert failed and "got no fault 9" in failed[0][1], failed
+    failed, _, _ = run_board(_mutant("fault 9 after a power-on"), "key", 25, None, False, first_seq)
+    assert failed and "a power-on is no fault" in failed[0][1], failed
+
+
 def _wait_signing(port: int) -> None:
     """Until the board on the port answers get_info with an identity that says it signs."""
     import socket as socketlib

@@ -53,6 +53,14 @@ def add_parser(sub) -> None:
         help="a shell command that reboots the board (a relay on its power, `mpremote reset`): "
         "the rules that need a reboot run only with it",
     )
+    pcheck.add_argument(
+        "--reboot-kind",
+        choices=("power", "reset"),
+        default=None,
+        help="what --reboot does: power (cuts the power: the next session is told nothing) or "
+        "reset (machine.reset(), as mpremote reset: it is told fault 9, or 2 on an RP2040); "
+        "unsaid, only what no reboot may be told is checked",
+    )
     pcheck.add_argument("--baud", type=int_at_least(1200, "--baud"), default=115200)
     proto.set_defaults(run=run)
 
@@ -75,7 +83,16 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     reboot = None if args.reboot is None else _shell_reboot(args.reboot)
     failed = not_run = 0
     try:
-        for result in check(args.port, key, args.examples, args.baud, reboot, args.seed):
+        results = check(
+            args.port,
+            key,
+            args.examples,
+            args.baud,
+            reboot,
+            args.seed,
+            reboot_kind=args.reboot_kind,
+        )
+        for result in results:
             print(result.line(), flush=True)
             failed += not result.passed
             not_run += result.not_run

@@ -212,6 +212,12 @@ class VirtualBoard:
         with self.lock:
             self._pending_reset = PWRON
 
+    def machine_reset(self) -> None:
+        """What `mpremote reset` does (machine.reset() at the REPL): a reset with the cause the
+        port gives it, HARD, or WDT on the rp2 (ports/rp2/modmachine.c), and no note."""
+        with self.lock:
+            self._pending_reset = WDT if self.profile.mcu == "rp2" else HARD
+
     def hang(self) -> None:
         """Stop the firmware dead (SIGSTOP), as a lock-up would: only the watchdog helps now."""
         if self.proc is not None:

@@ -173,11 +173,16 @@ def check(
     reboot: Callable[[], None] | None = None,
     seed: int | None = None,
     only: Callable[[Rule], bool] | None = None,
+    reboot_kind: str | None = None,
 ) -> Iterator[Result]:
     """Run the rules against the board at `url`, yielding one Result per rule. `reboot`
     reboots the board (the rules that need one are not run without it); `seed` varies the
-    cases hypothesis draws (None: the same every run); `only` picks rules."""
-    settings = Settings(examples, seed, reboot)
+    cases hypothesis draws (None: the same every run); `only` picks rules; `reboot_kind`
+    says what `reboot` does ("power" or "reset", Settings), so that the restart's fault is
+    checked exactly."""
+    if reboot_kind not in (None, "power", "reset"):
+        raise ValueError(f"reboot_kind is 'power', 'reset' or None, not {reboot_kind!r}")
+    settings = Settings(examples, seed, reboot, reboot_kind)
     signer = None if key is None else Signer(key, link_id=2)
     board = Board(url, signer, baudrate)
     try:

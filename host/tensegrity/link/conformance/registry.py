@@ -13,11 +13,15 @@ from .board import Board, Violation
 @dataclass(frozen=True)
 class Settings:
     """How hard the kit tries: generated cases per property rule, the seed of hypothesis
-    (None: derandomized, the same cases every run), and how to reboot the board."""
+    (None: derandomized, the same cases every run), and how to reboot the board, and how."""
 
     examples: int = 25
     seed: int | None = None
     reboot: Callable[[], None] | None = None
+    #: what `reboot` does (SPEC.md 4 says what a session is then told): "power" (a power
+    #: cycle: nothing), "reset" (machine.reset(), as mpremote reset does: fault 9 with the
+    #: cause, or fault 2 on an RP2040), or None (not said: only what no reboot may be told)
+    reboot_kind: str | None = None
 
 
 @dataclass(frozen=True)

@@ -253,15 +253,26 @@ def _reboot(board: Board, s: Settings) -> None:
 _CAUSES = (2, 3, 4, 5)  # machine.reset_cause() of a restart that is not a power-on
 
 
-def _restart_faults(board: Board) -> None:
+def _restart_faults(board: Board, kind: str | None) -> None:
     """What the session after --reboot was told of the restart (SPEC.md 4): nothing after a
     power-on; fault 2 after a watchdog reset; fault 9 after another reset, its low byte the
-    cause (never 1, power-on) and its high byte 0 (no task failed: the kit rebooted it). The
-    kit cannot tell which kind of reboot its command makes, so it checks only what none may
-    say."""
+    cause (never 1, power-on) and its high byte 0 (no task failed: the kit rebooted it). With
+    `kind` unknown, only what no reboot may be told is refused."""
+    board.drain(0.1)  # the session's pending faults come after its ack
     told = [f for f in board.faults if f.raw[0] in (schema.FAULT_WATCHDOG_RESET, 9)]
     if len(told) > 1:
         raise Violation(f"one reboot was told {len(told)} times: {[f.raw[0] for f in told]}")
+    if kind == "power" and told:
+        raise Violation(
+            f"the session after a power cycle got fault {told[0].raw[0]} (detail "
+            f"{told[0].raw[2]:#06x}): a power-on is no fault (if --reboot resets the board "
+            "rather than cutting its power, say --reboot-kind reset)"
+        )
+    if kind == "reset" and not told:
+        raise Violation(
+            "the session after machine.reset() got no fault 9 (nor 2, as an RP2040 tells "
+            "it): a reset nobody asked for through the protocol is told (SPEC.md 4)"
+        )
     for f in told:
         if f.raw[0] != 9:
             continue
@@ -274,11 +285,11 @@ def _restart_faults(board: Board) -> None:
             raise Violation(f"fault 9 says task {task - 1} gave up, but the kit rebooted it")
 
 
-def _check_rebooted(board: Board) -> None:
+def _check_rebooted(board: Board, s: Settings) -> None:
     """The board's uptime (telemetry's board_ms, in the session just opened) started again
     at the reboot: a --reboot command that reboots nothing fails its rules, never passes them."""
     assert board.before_reboot is not None, "_check_rebooted without _reboot"
-    _restart_faults(board)
+    _restart_faults(board, s.reboot_kind)
     before, asked_at = board.before_reboot
     now = board.uptime()
     if now is None:
@@ -328,12 +339,12 @@ def reboot_floor(board: Board, s: Settings) -> int:
     _refused(board, frame, seq, _HB, "a command taken before the reboot, again")
     _peek_floor(board)
     board.session()  # the first command acted on after the boot
-    _check_rebooted(board)
+    _check_rebooted(board, s)
     taken = board.signer.last
     _reboot(board, s)
     floor = _peek_floor(board)
     board.session()
-    _check_rebooted(board)
+    _check_rebooted(board, s)
     if floor - taken > (1 << 16):
         raise Violation(
             f"one command after a boot, then a reboot: the floor moved {floor - taken} past it, "
@@ -365,7 +376,7 @@ def reboot_first_seq(board: Board, s: Settings) -> int:
             )
         board.seq = first
         board.session()
-        _check_rebooted(board)
+        _check_rebooted(board, s)
         n += 1
     return n
 
@@ -405,7 +416,7 @@ def reservation(board: Board, s: Settings) -> int:
     _reboot(board, s)
     floor = _peek_floor(board)
     board.session()
-    _check_rebooted(board)
+    _check_rebooted(board, s)
     if floor != counter + step:
         ahead = floor - counter
         raise Violation(
