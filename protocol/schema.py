@@ -47,6 +47,9 @@ ERRORS = {
     9: "not authenticated: unsigned, wrongly signed or replayed",
 }
 
+# telemetry's ax, ay, az, gx, gy, gz (raw) while the board has no fresh IMU sample (SPEC.md 5)
+NO_READING = -32768
+
 # fault codes (FAULT)
 FAULT_LINK_LOST = 1
 FAULT_WATCHDOG_RESET = 2

@@ -129,6 +129,7 @@ class Board:
         self.reboot = reboot  # callable: into maintenance mode (main.py gives it)
         self.reboot_at = None
         self._imu_down = False
+        self._imu_fresh = False  # a sample was read since the IMU (or its task) last failed
         self.gave_up = None  # the task run() gave up on, if it did
         self.auth = auth  # auth.Auth with the board's key, or None: unsigned commands (1.0)
         self.broken = None  # why the firmware could not start (startup.cannot_start), or None
@@ -468,13 +469,13 @@ class Board:
         v = self.vals
         v[0] = self.uptime_ms(now_ms)
         imu = self.imu
-        if imu is not None:
+        if imu is not None and self._imu_fresh:
             for k in range(3):
                 v[1 + k] = imu.accel_mg(k)
                 v[4 + k] = imu.gyro_mrad_s(k)
-        else:
+        else:  # no sample to give: never the last one again, which a host would take as news
             for k in range(1, 7):
-                v[k] = 0
+                v[k] = schema.NO_READING
         odo = self.odometry
         if odo is not None:
             v[7] = odo.roll_e4()
@@ -501,6 +502,7 @@ class Board:
         imu = self.imu
         was = imu.calibrating
         imu.read()
+        self._imu_fresh = True
         if was and not imu.calibrating:
             self.calibration_done(True)
         odo = self.odometry
@@ -521,9 +523,10 @@ class Board:
         self.stop()
         if self._calibrating():
             self.calibration_done(False, "IMU error")
+        self._imu_fresh = False
+        self._imu_down = True
         self.fault(schema.FAULT_IMU)
         self.log(3, "IMU: %s" % (error,))
-        self._imu_down = True
 
     def imu_recover(self):
         """Initialise the IMU again (wake it, write its configuration): True once it answers."""
@@ -539,6 +542,8 @@ class Board:
     def task_failed(self, index, error):
         """A task raised: motors off, the host told (fault, then a log line with the error)."""
         self.stop()
+        if index == 1:
+            self._imu_fresh = False
         try:
             if self._calibrating():
                 self.calibration_done(False, "%s task failed" % TASKS[index])

@@ -61,6 +61,9 @@ class FakeImu:
     def set_ranges(self, a, g):
         self.ranges = (a, g)
 
+    def init(self):
+        pass
+
     def accel_mg(self, k):
         return 0
 
@@ -97,10 +100,37 @@ def test_calibration_is_refused_while_the_motors_run():
 def test_telemetry_clamps_out_of_range_values():
     board, link, host, pwms = setup()
     board.imu = FakeImu()
+    board.imu_step(5000)
+    host.read(link)
     board.telemetry(1000)
     t = host.read(link)[0]
     assert t[0] == "telemetry" and t[2][4] == 32767 and t[2][6] == 32767
     assert board.codec.clamped == 3
+
+
+def test_telemetry_never_gives_an_old_imu_sample_for_a_new_one():
+    board, link, host, pwms = setup()
+    board.imu = FakeImu()
+    none = [schema.NO_READING] * 6
+
+    def imu_fields():
+        board.telemetry(1000)
+        return host.read(link)[-1][2][1:7]
+
+    assert imu_fields() == none  # nothing read yet
+    board.imu_step(5000)
+    assert imu_fields() == [0, 0, 0, 32767, 32767, 32767]
+    board.imu_failed(OSError(19))
+    assert imu_fields() == none  # lost: not its last sample again
+    board.imu_recover()
+    assert imu_fields() == none  # woken, but no sample yet
+    board.imu_step(5000)
+    assert imu_fields()[0] == 0
+    board.task_failed(1, IndexError("truncated"))
+    assert imu_fields() == none
+    board.task_failed(2, ValueError("telemetry"))  # another task's failure leaves the IMU's
+    board.imu_step(5000)
+    assert imu_fields()[0] == 0
 
 
 def test_the_reset_cause_is_reported_to_the_first_session():

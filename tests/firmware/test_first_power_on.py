@@ -81,6 +81,56 @@ def test_an_imu_that_browns_out_is_woken_reported_and_not_calibrated_on_zeros(tm
             robot.port.close()
 
 
+def test_an_imu_lost_with_no_host_is_told_to_the_next_and_no_old_sample_passes_for_new(tmp_path):
+    # 36.4: an IMU lost while nobody listened was told to nobody, and telemetry went on
+    # repeating its last sample (az 1.065 g, no spread) into the next trial's odometry
+    from tensegrity.robots.strut import imu_reading
+    from tensegrity.trackers import TrackingLost
+    from tensegrity.trackers.imu import ImuTracker
+
+    with virtual_board(tmp_path, telemetry_hz=50) as board:
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        robot.hold(0.5)
+        assert imu_reading(robot.telemetry)
+        robot.close()
+        time.sleep(scaled(0.3))
+        del board.i2c_devices[0x68]  # the IMU falls off the bus with no host connected
+        time.sleep(scaled(0.5))
+        robot = StrutRobot(f"socket://127.0.0.1:{board.tcp_port}")
+        try:
+            robot.hold(0.5)
+            assert schema.FAULT_IMU in codes(robot), codes(robot)
+            assert robot.imu_faults >= 1
+            frames = []
+            for _ in range(10):
+                robot.hold(0.05)
+                frames.append(robot.telemetry)
+            assert not any(imu_reading(m) for m in frames)
+            assert all(m.fields()["az"] == pytest.approx(-32.768) for m in frames)
+            tracker = ImuTracker(robot, calibrate_samples=0)
+            with pytest.raises(TrackingLost, match="no readings"):
+                tracker.pose()
+            board.i2c_devices[0x68] = board.imu  # back: woken again, samples again
+            wait(
+                lambda: (robot.hold(0.1), "initialised again" in " ".join(log_texts(robot)))[1],
+                5.0,
+                "the IMU woken again",
+            )
+            robot.hold(0.2)
+            assert imu_reading(robot.telemetry)
+            assert robot.telemetry.fields()["az"] == pytest.approx(1.0, abs=0.1)
+            tracker.before_trial()
+            tracker.pose()  # a trial from here is measured
+            del board.i2c_devices[0x68]  # lost during a trial: refused, even once it is back
+            robot.hold(0.3)
+            board.i2c_devices[0x68] = board.imu
+            wait(lambda: (robot.hold(0.1), imu_reading(robot.telemetry))[1], 5.0, "samples")
+            with pytest.raises(TrackingLost, match="during the trial"):
+                tracker.pose()
+        finally:
+            robot.close()
+
+
 def test_an_imu_that_fails_at_construction_in_an_unexpected_way_leaves_the_firmware_running(
     tmp_path,
 ):

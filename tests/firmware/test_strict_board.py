@@ -225,9 +225,15 @@ def test_board_names_the_host_cannot_carry_are_refused_at_boot(tmp_path, name, m
     cfg = json.loads((root / "strut" / "config.json").read_text())
     cfg["name"] = name
     (root / "strut" / "config.json").write_text(json.dumps(cfg))
+    from tensegrity.link.session import CommandRefused
+
     with VirtualBoard(root) as board:
-        wait(lambda: b">>>" in board.console, what="the REPL")
+        wait(lambda: b"cannot start" in board.console, what="the reason on the console")
         assert message in console(board)
+        with pytest.raises(CommandRefused) as e:  # and told to a host on USB
+            StrutRobot(board.device)
+        assert message in str(e.value), e.value
+        assert not any(board.energised())
 
 
 def test_a_second_host_ends_the_first_hosts_gait(tmp_path):

@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    from ..robots.strut import StrutRobot
+    from ..robots.strut import StrutRobot, imu_reading
 
     robot = StrutRobot(args.port)
     info = robot.info or {}
@@ -45,9 +45,14 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
             bad = {k: v for k, v in robot.decoder.counters.items() if v and k != "frames"}
             line = f"{rate:6.1f} telemetry frames/s"
             if t is not None:
+                if imu_reading(robot.telemetry):
+                    line += (
+                        f"  acc {t['ax']:+.2f} {t['ay']:+.2f} {t['az']:+.2f} g"
+                        f"  gyro {t['gx']:+.2f} {t['gy']:+.2f} {t['gz']:+.2f} rad/s"
+                    )
+                else:
+                    line += "  no IMU reading"
                 line += (
-                    f"  acc {t['ax']:+.2f} {t['ay']:+.2f} {t['az']:+.2f} g"
-                    f"  gyro {t['gx']:+.2f} {t['gy']:+.2f} {t['gz']:+.2f} rad/s"
                     f"  yaw {t['yaw']:+.3f}  odo {t['odo_x']:+.3f} {t['odo_y']:+.3f} m"
                     f"  motors {t['m1']:+.2f} {t['m2']:+.2f} {t['m3']:+.2f}"
                     f"  battery {t['battery']:.2f} V  board dropped {t['dropped']}"

@@ -35,6 +35,12 @@ def _with_the_boards_word(e: CommandRefused) -> None:
         e.args = (f"{e.args[0]}; the board says: {said[-1]}",)
 
 
+def imu_reading(telemetry: Message) -> bool:
+    """Whether a telemetry frame carries an IMU sample: a board with none newer than its IMU's
+    last failure sends ax..gz at raw -32768 (SPEC.md 5), never its last sample again."""
+    return all(telemetry.raw[k] != schema.NO_READING for k in range(1, 7))
+
+
 class ProtocolMismatch(LinkError):
     """The board speaks another protocol version, or its message table differs."""
 
@@ -85,6 +91,7 @@ class StrutRobot:
         self.ttl_ms = ttl_ms
         self.telemetry: Message | None = None
         self.faults: list[Message] = []
+        self.imu_faults = 0  # fault 3 frames (the IMU lost) since the session opened
         self.logs: list[Message] = []
         self.info: dict[str, object] | None = None
         #: messages received, by name (telemetry, ack, ...)
@@ -122,6 +129,8 @@ class StrutRobot:
                 self.telemetry = m
             elif m.name == "fault":
                 self.faults.append(m)
+                if m.raw[0] == schema.FAULT_IMU:
+                    self.imu_faults += 1
             elif m.name == "log":
                 self.logs.append(m)
         return msgs

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from ..robots.strut import imu_reading
 from . import Pose, TrackingLost
 
 
@@ -23,6 +24,7 @@ class ImuTracker:
         self.calibrate_samples = calibrate_samples
         self._last_seen = None
         self._last_msg = None
+        self._imu_faults = robot.imu_faults
         if calibrate_samples:
             robot.calibrate_imu(calibrate_samples)
 
@@ -31,6 +33,7 @@ class ImuTracker:
         if self.calibrate_samples:
             self.robot.calibrate_imu(self.calibrate_samples)
         self.robot.reset_odometry()
+        self._imu_faults = self.robot.imu_faults
         self.robot.telemetry = None
         end = time.monotonic() + 0.5
         while self.robot.telemetry is None and time.monotonic() < end:
@@ -44,6 +47,11 @@ class ImuTracker:
             self._last_msg, self._last_seen = msg, now
         if self._last_seen is None or now - self._last_seen > self.max_age_s:
             raise TrackingLost("no telemetry from the board: is telemetry_hz 0?")
+        if self.robot.imu_faults != self._imu_faults:
+            # the odometry went on without samples for a while: its yaw is not this trial's
+            raise TrackingLost("the board's IMU failed during the trial (fault 3)")
+        if not imu_reading(msg):
+            raise TrackingLost("the board's IMU gives no readings (lost, or being woken again)")
         f = msg.fields()
         return Pose(now, f["odo_x"] * 100, f["odo_y"] * 100, f["yaw"])
 
