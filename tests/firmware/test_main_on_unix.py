@@ -49,8 +49,11 @@ def test_bad_config_is_refused_with_the_key_named(tmp_path):
 
     with VirtualBoard(root) as board:
         deadline = time.monotonic() + scaled(10)
-        while b">>>" not in board.console and time.monotonic() < deadline:
+        while b"cannot start" not in board.console and time.monotonic() < deadline:
             time.sleep(0.05)
         text = board.console.decode(errors="replace")
+        why = (root / "strut.err").read_text()
     assert "telemetry_hz must be an integer in 0..500, got 900" in text
-    assert ">>>" in text  # the board stays in its REPL, as a board does
+    # not the REPL, silent on its link: a board that cannot start says why and stays safe
+    assert "telemetry_hz must be an integer in 0..500, got 900" in why
+    assert not any(board.energised())
