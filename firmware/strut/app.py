@@ -417,20 +417,7 @@ class Board:
                 break
             codec.use(self.streams[link.src])
             codec.feed(self.rx, n)
-        if self.running():
-            # stopped by link_timeout_ms after the last acked command arrived, at the latest:
-            # the check runs every poll (2 ms), so it fires up to _STOP_EARLY_MS before that
-            quiet = (
-                self.last_command_ms is None
-                or ticks_diff(now_ms, self.last_command_ms) >= self.link_timeout_ms - _STOP_EARLY_MS
-            )
-            if quiet:
-                self.stop()
-                self.link_losses += 1
-                # the host is likely gone: the next session is told too
-                self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms, keep=True)
-            elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:
-                self.stop()
+        self.check_deadline(now_ms)
         if self.battery is not None and (
             self._battery_check_ms is None or ticks_diff(now_ms, self._battery_check_ms) >= 1000
         ):
@@ -447,6 +434,28 @@ class Board:
         if self.reboot_at is not None and ticks_diff(now_ms, self.reboot_at) >= 0:
             self.stop()
             self.reboot()
+
+    def check_deadline(self, now_ms):
+        """The link-loss stop and the time-to-live: every poll, and after each step of another
+        task (an IMU transfer, a telemetry frame), so that no task delays the stop by more than
+        its own step, bounded (an I2C transfer by its timeout, startup.py)."""
+        if not self.running():
+            return
+        if ticks_diff(now_ms, self.now_ms) > 0:
+            self.now_ms = now_ms
+        # stopped by link_timeout_ms after the last acked command arrived, at the latest: the
+        # check runs every few milliseconds, so it fires up to _STOP_EARLY_MS before that
+        quiet = (
+            self.last_command_ms is None
+            or ticks_diff(now_ms, self.last_command_ms) >= self.link_timeout_ms - _STOP_EARLY_MS
+        )
+        if quiet:
+            self.stop()
+            self.link_losses += 1
+            # the host is likely gone: the next session is told too
+            self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms, keep=True)
+        elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:
+            self.stop()
 
     def _check_battery(self, now_ms):
         self._battery_check_ms = now_ms

@@ -11,6 +11,10 @@ from boards import BOARDS, check_config
 RESET_NOTE = "reset.why"
 # why the firmware could not start, for a host or tensegrity flash to read (cannot_start)
 START_ERROR = "strut.err"
+# the longest an I2C transfer may block the loop, us (the ports' default is 50 ms, a fifth of
+# the link-loss timeout): an MPU-6050 read at 400 kHz takes 0.4 ms, and a stuck bus must not
+# delay the link-loss stop past its deadline (SPEC.md 4)
+_I2C_TIMEOUT_US = 2000
 _FAULT_WATCHDOG_RESET = 2
 _FAULT_RESET = 9
 
@@ -70,7 +74,7 @@ def build(cfg, reboot):
 
         i2c_id, scl, sda = b["i2c"]
         imu = MPU6050(
-            hw.I2C(i2c_id, scl=hw.Pin(scl), sda=hw.Pin(sda), freq=400000),
+            hw.I2C(i2c_id, scl=hw.Pin(scl), sda=hw.Pin(sda), freq=400000, timeout=_I2C_TIMEOUT_US),
             rate_hz=cfg["imu_rate_hz"],
         )
         odometry = Odometry()

@@ -30,13 +30,16 @@ async def run(board, wdt=None, imu_rate_hz=200, max_failures=10):
                 except OSError as e:  # off the bus, or asleep after a brown-out: wake it
                     board.imu_failed(e)
                     while not board.imu_recover():
+                        board.check_deadline(ticks_ms())
                         await asyncio.sleep_ms(500)
                     last = ticks_us()
+                board.check_deadline(ticks_ms())  # a transfer may have blocked: the stop first
 
     async def telemetry_task():
         while True:
             if board.telemetry_hz:
                 board.telemetry(ticks_ms())
+                board.check_deadline(ticks_ms())
                 await asyncio.sleep_ms(board.telemetry_period_ms())
             else:
                 await asyncio.sleep_ms(100)

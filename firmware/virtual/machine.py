@@ -279,12 +279,18 @@ class Timer:
 
 
 class I2C:
+    """Transfers go to the world's devices; `timeout` (us, the ports' default 50 ms) is how
+    long a transfer on a stuck bus blocks before OSError(ETIMEDOUT)."""
+
     def __init__(self, id=0, scl=None, sda=None, freq=400000, timeout=50000):
         self.id = id
         self.freq = freq
+        if timeout <= 0:
+            raise ValueError("timeout must be positive")
+        self.timeout = timeout
 
     def readfrom_mem_into(self, addr, memaddr, buf, addrsize=8):
-        data = bytes.fromhex(_ask("I %d %d %d" % (addr, memaddr, len(buf))))
+        data = bytes.fromhex(_ask("I %d %d %d %d" % (addr, memaddr, len(buf), self.timeout)))
         for i in range(len(buf)):
             buf[i] = data[i]
 
@@ -294,7 +300,7 @@ class I2C:
         return buf
 
     def writeto_mem(self, addr, memaddr, buf, addrsize=8):
-        _ask("J %d %d %s" % (addr, memaddr, bytes(buf).hex()))
+        _ask("J %d %d %s %d" % (addr, memaddr, bytes(buf).hex() or "-", self.timeout))
 
     def scan(self):
         answer = _ask("K")

@@ -249,6 +249,34 @@ def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_p
             assert max(delays) <= 252, delays
 
 
+def test_a_stuck_i2c_bus_does_not_delay_the_link_loss_stop(tmp_path):
+    # 36.5: with the ports' default I2C timeout (50 ms) each try to wake an IMU on a stuck bus
+    # blocked the loop, and a stop due meanwhile came up to 50 ms late (258 ms against 250)
+    with virtual_board(tmp_path, telemetry_hz=20) as board:
+        s = socket.create_connection(("127.0.0.1", board.tcp_port))
+        s.sendall(b"\x00" + encode("get_info", 0))
+        time.sleep(0.3)
+        board.i2c_stuck = True
+        time.sleep(0.3)  # the IMU fails: fault 3, and a try to wake it every 500 ms from now
+        acted = []
+        for k in range(30):
+            seq = 1 + k
+            t_sent = board.now()
+            s.sendall(encode("set_speeds", seq, m1=0.6, m2=0.6, m3=0.6, ttl_ms=0))
+            wait(lambda: all(board.energised()), 2.0, "the gait")
+            wait(lambda: not any(board.energised()), 2.0, "the stop")
+            after = [e for e in board.events if e.t_s > t_sent]
+            on = next(i for i, e in enumerate(after) if all(e.energised))
+            off = next(e.t_s for e in after[on:] if not any(e.energised))
+            acted.append((off - after[on].t_s) * 1000)
+            s.recv(65536)
+            time.sleep(0.05 + 0.013 * k)  # the cuts fall at every phase of the 500 ms tries
+        s.close()
+        late = [round(a, 1) for a in acted if a > 250 + 3 * slowdown()]
+        assert min(acted) >= 235, acted
+        assert len(late) <= (0 if slowdown() < 1.5 else 2), (late, sorted(acted))
+
+
 @pytest.mark.parametrize("profile", ["virtual", "picow"])
 def test_a_reset_by_the_supervisor_reaches_the_next_host_with_its_cause(tmp_path, profile):
     # 20.7: after repeated task failures the board reset itself and the next host got no fault.

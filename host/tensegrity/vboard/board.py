@@ -64,6 +64,11 @@ class VirtualBoard:
         self.uid = uid
         self.imu = imu if imu is not None else Mpu6050()
         self.i2c_devices: dict[int, Any] = {Mpu6050.ADDRESS: self.imu}
+        #: a bus held low (a chip latched up mid-transfer, a crushed wire): every transfer
+        #: waits out the timeout the firmware gave its I2C (the ports' default: 50 ms) and
+        #: fails with ETIMEDOUT, the CPU blocked in it meanwhile
+        self.i2c_stuck = False
+        self._later: list[tuple[float, socket.socket, str]] = []  # answers not due yet
         self.heap = heap
         #: the MicroPython unix port to run (a 32-bit build, say); default: this environment's
         self.interpreter = interpreter
@@ -286,7 +291,10 @@ class VirtualBoard:
                 fds.append(self._child)
             out = [self.master] if self._to_host_pending else []
             try:
-                ready, writable, _ = select.select(fds, out, [], 0.01)
+                wait = 0.01
+                if self._later:
+                    wait = max(0.0, min(wait, min(a[0] for a in self._later) - time.monotonic()))
+                ready, writable, _ = select.select(fds, out, [], wait)
             except (OSError, ValueError):
                 ready, writable = [], []
             with self.lock:
@@ -301,6 +309,7 @@ class VirtualBoard:
                         self._from_interpreter()
                     elif r in self._conns:
                         self._from_hardware(r)
+                self._answer_due()
                 self._check_power()
 
     def _accept(self) -> None:
@@ -431,12 +440,30 @@ class VirtualBoard:
                 break
             line = bytes(buf[:i]).decode("ascii", "replace")
             del buf[: i + 1]
-            answer = self._handle(line.split())
+            words = line.split()
+            if self.i2c_stuck and words and words[0] in ("I", "J"):
+                # answered when the firmware's I2C timeout (its last word, us) has passed
+                due = time.monotonic() + int(words[-1]) / 1e6
+                self._later.append((due, conn, f"E {errno.ETIMEDOUT}"))
+                continue
+            answer = self._handle(words)
             if answer is not None:
-                try:
-                    conn.sendall(answer.encode() + b"\n")
-                except OSError:
-                    pass
+                self._answer(conn, answer)
+
+    def _answer(self, conn: socket.socket, answer: str) -> None:
+        try:
+            conn.sendall(answer.encode() + b"\n")
+        except OSError:
+            pass
+
+    def _answer_due(self) -> None:
+        now = time.monotonic()
+        due = [a for a in self._later if a[0] <= now]
+        if due:
+            self._later = [a for a in self._later if a[0] > now]
+            for _, conn, answer in due:
+                if conn in self._conns:
+                    self._answer(conn, answer)
 
     def _pin(self, pin: int) -> PinState:
         return self._pins.setdefault(pin, PinState())
@@ -482,7 +509,7 @@ class VirtualBoard:
         elif op == "A":
             return f"{self.pin_voltage(int(args[0])):.6f}"
         elif op == "I":
-            addr, reg, n = (int(a) for a in args)
+            addr, reg, n = (int(a) for a in args[:3])
             dev = self.i2c_devices.get(addr)
             if dev is None:
                 return f"E {errno.ENODEV}"
@@ -496,7 +523,7 @@ class VirtualBoard:
             if dev is None:
                 return f"E {errno.ENODEV}"
             try:
-                dev.write(reg, bytes.fromhex(args[2] if len(args) > 2 else ""))
+                dev.write(reg, bytes.fromhex(args[2] if args[2] != "-" else ""))
             except OSError as e:
                 return f"E {e.errno or errno.EIO}"
             return "ok"
