@@ -343,6 +343,54 @@ def test_a_usb_host_that_stops_reading_stalls_nothing(tmp_path):
             robot.close()
 
 
+def test_a_usb_host_that_writes_as_fast_as_it_can_stalls_nothing(tmp_path):
+    # 36.8: the strict board's world blocked writing the host's bytes to the interpreter while
+    # the interpreter waited on the world (an IMU read): no telemetry, no link-loss stop and no
+    # watchdog from then on, after about 6.5 KB. A USB device makes its host wait instead
+    import serial
+
+    root = make_root(tmp_path / "board", telemetry_hz=50)
+    with VirtualBoard(root) as board:
+        robot = StrutRobot(board.device)  # the host that reads, on the same port
+        flood = serial.serial_for_url(board.device, timeout=1, write_timeout=scaled(20))
+        frames = b"".join(encode("heartbeat", k & 0xFF, host_ms=k) for k in range(1, 257))
+        done = []
+
+        def writer():
+            try:
+                for _ in range(60):  # 200 KB
+                    flood.write(frames)
+                done.append(True)
+            except serial.SerialTimeoutException:
+                done.append(False)
+
+        try:
+            robot.hold(0.3)
+            t = threading.Thread(target=writer, daemon=True)
+            before = robot.message_counts["telemetry"]
+            t0 = time.monotonic()
+            t.start()
+            while t.is_alive() and time.monotonic() - t0 < scaled(30):
+                robot._pump()
+                time.sleep(0.01)
+            elapsed = time.monotonic() - t0
+            assert done == [True], "the host's writes never completed: the board stalled"
+            rate = (robot.message_counts["telemetry"] - before) / elapsed
+            assert rate > 25 / slowdown(), (rate, elapsed)  # the board kept streaming
+            assert [c for _, c in board.resets] == [1]  # and feeding its watchdog
+            flood.close()
+            time.sleep(scaled(0.5))  # the board reads the flood's last bytes
+            robot.close()
+            robot = StrutRobot(board.device)  # its own session: the flood's seqs are not its
+            robot.set_speeds([0.3, 0.3, 0.3])  # answered afterwards as before
+            wait(lambda: all(board.energised()), 2.0, "the gait")
+            robot.port.close()  # the link goes quiet: the link-loss stop
+            wait(lambda: not any(board.energised()), 2.0, "the link-loss stop")
+        finally:
+            flood.close()
+            robot.port.close()
+
+
 def test_frames_stay_whole_when_the_host_reads_slower_than_the_board_sends(tmp_path):
     # a host that reads in bursts: the board drops what its socket cannot take, frames whole
     # and the connection kept (partial writes themselves: fw_test_links.py)

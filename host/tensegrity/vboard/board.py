@@ -44,6 +44,9 @@ class VirtualBoard:
     #: bytes the USB serial holds for a host that is not reading (TinyUSB's CDC FIFO and the
     #: pseudo-terminal's own buffer beyond it); then the board's writes block
     USB_BUFFER = 4096
+    #: bytes from the host the board holds before its USB stops taking more (TinyUSB's CDC
+    #: receive FIFO and MicroPython's stdin ring buffer); then the host's writes wait
+    USB_RX_BUFFER = 1024
 
     def __init__(
         self,
@@ -102,6 +105,11 @@ class VirtualBoard:
         self._to_host_pending = bytearray()
         self.device = os.ttyname(self._slave)
         self._child = -1
+        # what the host sent that the interpreter has not read yet: past USB_RX_BUFFER the
+        # world stops reading the host's side, so the host's writes wait (a USB CDC device
+        # NAKs its host), and the world never blocks on the interpreter, which may be waiting
+        # on the world itself (an I2C transfer)
+        self._to_child = bytearray()
 
     def _configured_board(self) -> str:
         import json
@@ -242,6 +250,7 @@ class VirtualBoard:
             except OSError:
                 pass
             self._child = -1
+        self._to_child.clear()  # what the old interpreter had not read is gone with it
         for c in list(self._conns):
             c.close()
             del self._conns[c]
@@ -277,19 +286,24 @@ class VirtualBoard:
         cmd += ["-i", str(virtual_hardware_dir() / "_boot.py")]
         self.proc = subprocess.Popen(cmd, stdin=s, stdout=s, stderr=s, cwd=self.root, env=env)
         os.close(s)
+        os.set_blocking(m, False)
         self._child = m
         if not hard:
             os.write(self.master, b"MPY: soft reboot\r\n")
             if self._raw_repl:
-                os.write(self._child, b"\x01")
+                self._write_child(b"\x01")
 
     # the loop: world socket, serial relay, watchdog
     def _loop(self) -> None:
         while not self._stop.is_set():
-            fds = [self._server, *self._conns, self.master]
+            fds = [self._server, *self._conns]
+            if len(self._to_child) < self.USB_RX_BUFFER:
+                fds.append(self.master)
             if self._child >= 0 and len(self._to_host_pending) < self.USB_BUFFER:
                 fds.append(self._child)
             out = [self.master] if self._to_host_pending else []
+            if self._to_child and self._child >= 0:
+                out.append(self._child)
             try:
                 wait = 0.01
                 if self._later:
@@ -298,8 +312,10 @@ class VirtualBoard:
             except (OSError, ValueError):
                 ready, writable = [], []
             with self.lock:
-                if writable:
+                if self.master in writable:
                     self._flush_to_host()
+                if self._child in writable:
+                    self._flush_to_child()
                 for r in ready:
                     if r is self._server:
                         self._accept()
@@ -371,7 +387,7 @@ class VirtualBoard:
 
     def _from_host(self) -> None:
         try:
-            data = os.read(self.master, 4096)
+            data = os.read(self.master, max(1, self.USB_RX_BUFFER - len(self._to_child)))
         except OSError:
             return
         out = bytearray()
@@ -390,10 +406,19 @@ class VirtualBoard:
 
     def _write_child(self, data: bytes) -> None:
         if data and self._child >= 0:
-            try:
-                os.write(self._child, data)
-            except OSError:
-                pass
+            self._to_child += data
+            self._flush_to_child()
+
+    def _flush_to_child(self) -> None:
+        if not self._to_child or self._child < 0:
+            return
+        try:
+            n = os.write(self._child, self._to_child)
+        except BlockingIOError:
+            return  # the interpreter is not reading now: the rest waits, the world goes on
+        except OSError:
+            n = len(self._to_child)
+        del self._to_child[:n]
 
     def _interrupt_enabled(self) -> bool:
         """Ctrl-C interrupts iff the firmware's interrupt character is 3: on the unix port,
