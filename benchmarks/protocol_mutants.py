@@ -257,9 +257,8 @@ MUTANTS: list[Mutant] = [
         "the time-to-live 500 ms late",
         "ttl",
         "app.py",
-        "            elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:",
-        "            elif self.ttl_until is not None and ticks_diff(now_ms,"
-        " self.ttl_until) >= 500:",
+        "        elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 0:",
+        "        elif self.ttl_until is not None and ticks_diff(now_ms, self.ttl_until) >= 500:",
     ),
     Mutant(
         "nacks feed the link-loss timer",
@@ -294,8 +293,8 @@ MUTANTS: list[Mutant] = [
         "the link-loss stop says fault 3",
         "link_loss",
         "app.py",
-        "                self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms, keep=True)",
-        "                self.fault(schema.FAULT_IMU, self.link_timeout_ms, keep=True)",
+        "            self.fault(schema.FAULT_LINK_LOST, self.link_timeout_ms, keep=True)",
+        "            self.fault(schema.FAULT_IMU, self.link_timeout_ms, keep=True)",
     ),
     Mutant(
         "a new session keeps the gait",
@@ -649,8 +648,8 @@ MUTANTS: list[Mutant] = [
         "link losses not counted in watchdog",
         "link_loss",
         "app.py",
-        "                self.link_losses += 1",
-        "                self.link_losses += 0",
+        "            self.link_losses += 1",
+        "            self.link_losses += 0",
     ),
     Mutant(
         "identity tells revision 1",
