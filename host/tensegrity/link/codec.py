@@ -3,6 +3,8 @@
 `encode` checks every field against the schema and refuses what is out of range, so nothing
 malformed is ever sent. `StreamDecoder.feed` takes bytes in any chunks, returns the messages they
 complete, counts what it drops, never raises on bad bytes and never buffers more than one frame.
+Encoding and decoding mirror each other step by step (fields, rounding, tail, signature, CRC,
+COBS), so a reader checking one against SPEC.md checks the other: it reads better whole.
 """
 
 from __future__ import annotations
