@@ -366,3 +366,40 @@ def _wait_signing(port: int) -> None:
         except OSError:
             time.sleep(0.1)
     raise AssertionError("the board did not come back signing")
+
+
+def test_a_late_answer_to_an_earlier_get_info_does_not_fail_a_correct_board(tmp_path):
+    # on a laptop at a load of 8-15 the kit gave up on its first get_info, asked again, and
+    # the first one's late ack came before the second's info: "answered ['ack', 'info',
+    # 'identity', 'ack'], not info before ack", against a board that did nothing wrong
+    from tensegrity.link.conformance import Settings, _session
+    from tensegrity.link.conformance.board import Board
+
+    with virtual_board(tmp_path, tcp=False) as vb:
+        board = Board(vb.device)
+        board.open()
+        try:
+            real_answer, real_read = board.answer_to, board.read
+            tries, held = [], []
+
+            def impatient(frame, seq, msg_id, seconds=None):
+                tries.append(seq)
+                if len(tries) > 1:
+                    return real_answer(frame, seq, msg_id)
+                # the first: given up on after its info and identity, before its ack was read
+                got = board.exchange(frame, lambda ms: any(m.name == "identity" for m in ms), 5)
+                k = next(i for i, m in enumerate(got) if m.name == "identity") + 1
+                held.extend(got[k:])  # read with the next try's answer, ahead of it
+                return got[:k]
+
+            def late_first():
+                out = held[:]
+                held.clear()
+                return out + real_read()
+
+            board.answer_to = impatient
+            board.read = late_first
+            _session(board, Settings())
+            assert len(tries) == 2 and board.info["protocol"] == 1
+        finally:
+            board.close()

@@ -81,24 +81,27 @@ def _session(board: Board, s: Settings) -> int:
             learnt += 1
             continue
         break
-    names = [m.name for m in got if m.name in ("info", "identity", "ack", "nack")]
     if a is None:
         raise Violation("get_info got no answer", frame)
+    # up to this get_info's answer, without a late answer to an earlier try (a loaded laptop
+    # gave up on it and asked again): the order is the board's for this one
+    upto = got[: got.index(a) + 1]
+    names = [m.name for m in upto if m.name in ("info", "identity") or m is a]
     if a.name == "nack":
         raise Violation(f"get_info was refused ({show(a)}): {_auth_hint(board, got)}", frame)
-    infos = [m for m in got if m.name == "info"]
-    if not infos or names.index("info") > names.index("ack"):
-        raise Violation(f"get_info was answered {names}, not info before ack", frame)
+    infos = [m for m in upto if m.name == "info"]
+    if not infos:
+        shown = [m.name for m in got if m.name in ("info", "identity") or m is a]
+        raise Violation(f"get_info was answered {shown}, not info before ack", frame)
     board.info = infos[-1].fields()
     if board.info["protocol"] != schema.VERSION:
         raise Violation(f"info says protocol {board.info['protocol']}, expected {schema.VERSION}")
     ids = [m for m in got if m.name == "identity"]
     if ids:
         board.identity = ids[-1].fields()
-        if names.index("identity") > names.index("ack") or names.index("identity") < names.index(
-            "info"
-        ):
-            raise Violation(f"get_info was answered {names}, not info, identity, ack", frame)
+        if "identity" not in names or names.index("identity") < names.index("info"):
+            shown = [m.name for m in got if m.name in ("info", "identity") or m is a]
+            raise Violation(f"get_info was answered {shown}, not info, identity, ack", frame)
         minor = board.identity["protocol_minor"]
         if minor != schema.PROTOCOL_MINOR:
             raise Violation(
