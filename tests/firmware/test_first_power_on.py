@@ -214,6 +214,19 @@ def test_a_flood_of_valid_frames_does_not_starve_telemetry(tmp_path):
         assert telemetry / elapsed > 40 / slowdown(), (telemetry, elapsed)
 
 
+def gait_then_cut(board, s, seq):
+    """One set_speeds, then silence: (from the send, from the motors' start) to their stop, ms
+    on the board's world clock."""
+    t_sent = board.now()
+    s.sendall(encode("set_speeds", seq, m1=0.6, m2=0.6, m3=0.6, ttl_ms=0))
+    wait(lambda: all(board.energised()), 2.0, "the gait")
+    wait(lambda: not any(board.energised()), 2.0, "the stop")
+    after = [e for e in board.events if e.t_s > t_sent]
+    on = next(i for i, e in enumerate(after) if all(e.energised))
+    off = next(e.t_s for e in after[on:] if not any(e.energised))
+    return (off - t_sent) * 1000, (off - after[on].t_s) * 1000
+
+
 def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_path):
     # 20.6: the stop came 251-262 ms after the last command against the 250 ms the spec gives
     with virtual_board(tmp_path, telemetry_hz=20) as board:
@@ -223,16 +236,9 @@ def test_link_loss_stops_the_motors_within_the_timeout_of_the_last_command(tmp_p
         time.sleep(0.3)
         delays, acted = [], []
         for k in range(8):
-            seq = 1 + k
-            t_sent = board.now()
-            s.sendall(encode("set_speeds", seq, m1=0.6, m2=0.6, m3=0.6, ttl_ms=0))
-            wait(lambda: all(board.energised()), 2.0, "the gait")
-            wait(lambda: not any(board.energised()), 2.0, "the stop")
-            after = [e for e in board.events if e.t_s > t_sent]
-            on = next(i for i, e in enumerate(after) if all(e.energised))
-            off = next(e.t_s for e in after[on:] if not any(e.energised))
-            delays.append((off - t_sent) * 1000)
-            acted.append((off - after[on].t_s) * 1000)  # from the command's taking effect
+            delay, from_start = gait_then_cut(board, s, 1 + k)
+            delays.append(delay)
+            acted.append(from_start)  # from the command's taking effect
             dec.feed(s.recv(65536))
             time.sleep(0.1)
         s.close()
@@ -260,15 +266,7 @@ def test_a_stuck_i2c_bus_does_not_delay_the_link_loss_stop(tmp_path):
         time.sleep(0.3)  # the IMU fails: fault 3, and a try to wake it every 500 ms from now
         acted = []
         for k in range(30):
-            seq = 1 + k
-            t_sent = board.now()
-            s.sendall(encode("set_speeds", seq, m1=0.6, m2=0.6, m3=0.6, ttl_ms=0))
-            wait(lambda: all(board.energised()), 2.0, "the gait")
-            wait(lambda: not any(board.energised()), 2.0, "the stop")
-            after = [e for e in board.events if e.t_s > t_sent]
-            on = next(i for i, e in enumerate(after) if all(e.energised))
-            off = next(e.t_s for e in after[on:] if not any(e.energised))
-            acted.append((off - after[on].t_s) * 1000)
+            acted.append(gait_then_cut(board, s, 1 + k)[1])
             s.recv(65536)
             time.sleep(0.05 + 0.013 * k)  # the cuts fall at every phase of the 500 ms tries
         s.close()

@@ -89,9 +89,9 @@ def _session(board: Board, s: Settings) -> int:
     names = [m.name for m in upto if m.name in ("info", "identity") or m is a]
     if a.name == "nack":
         raise Violation(f"get_info was refused ({show(a)}): {_auth_hint(board, got)}", frame)
+    shown = [m.name for m in got if m.name in ("info", "identity") or m is a]
     infos = [m for m in upto if m.name == "info"]
     if not infos:
-        shown = [m.name for m in got if m.name in ("info", "identity") or m is a]
         raise Violation(f"get_info was answered {shown}, not info before ack", frame)
     board.info = infos[-1].fields()
     if board.info["protocol"] != schema.VERSION:
@@ -100,7 +100,6 @@ def _session(board: Board, s: Settings) -> int:
     if ids:
         board.identity = ids[-1].fields()
         if "identity" not in names or names.index("identity") < names.index("info"):
-            shown = [m.name for m in got if m.name in ("info", "identity") or m is a]
             raise Violation(f"get_info was answered {shown}, not info, identity, ack", frame)
         minor = board.identity["protocol_minor"]
         if minor != schema.PROTOCOL_MINOR:
